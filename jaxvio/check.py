@@ -1,0 +1,130 @@
+"""Analytic Jacobians against ``jax.jacfwd``, in the tangent space.
+
+Every hand-derived Jacobian in jaxvio is checked with :func:`check_jacobian`, and a
+user can point it at their own factor::
+
+    report = check_jacobian(my_residual, my_jacobians, (pose_i, pose_j, lam),
+                            manifolds=(POSE, POSE, EUCLIDEAN))
+    report.assert_ok(rtol=1e-8)
+
+For argument ``k`` with retraction ``⊞`` the reference is
+``∂ r(…, x_k ⊞ δ, …) / ∂δ`` at ``δ = 0``, computed with forward-mode autodiff.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Callable, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .manifold import EUCLIDEAN, Manifold
+
+
+@dataclasses.dataclass(frozen=True)
+class BlockError:
+    name: str
+    shape: tuple
+    max_abs: float  # max |J_analytic − J_autodiff|
+    max_rel: float  # max_abs / max(max |J_autodiff|, floor)
+    scale: float  # max |J_autodiff|
+
+
+@dataclasses.dataclass(frozen=True)
+class JacobianReport:
+    blocks: tuple[BlockError, ...]
+
+    @property
+    def max_rel(self) -> float:
+        return max(b.max_rel for b in self.blocks)
+
+    @property
+    def max_abs(self) -> float:
+        return max(b.max_abs for b in self.blocks)
+
+    def ok(self, rtol: float = 1e-8, atol: float = 0.0) -> bool:
+        return all(b.max_abs <= atol + rtol * max(b.scale, 1e-300) for b in self.blocks)
+
+    def table(self) -> str:
+        rows = [f"{'block':<24} {'shape':<10} {'max |J|':>11} {'max abs err':>12} {'max rel err':>12}"]
+        for b in self.blocks:
+            rows.append(
+                f"{b.name:<24} {str(b.shape):<10} {b.scale:11.3e} {b.max_abs:12.3e} {b.max_rel:12.3e}"
+            )
+        return "\n".join(rows)
+
+    def assert_ok(self, rtol: float = 1e-8, atol: float = 0.0) -> "JacobianReport":
+        if not self.ok(rtol, atol):
+            raise AssertionError(
+                f"analytic Jacobian disagrees with jax.jacfwd (rtol={rtol}, atol={atol}):\n{self.table()}"
+            )
+        return self
+
+    def __str__(self) -> str:
+        return self.table()
+
+
+def autodiff_jacobians(
+    residual_fn: Callable, args: Sequence, manifolds: Sequence[Manifold], wrt: Sequence[int]
+) -> list[jnp.ndarray]:
+    """``jax.jacfwd`` of ``residual_fn`` through each argument's retraction at ``δ = 0``."""
+    out = []
+    for k in wrt:
+        m = manifolds[k]
+        x = jnp.asarray(args[k])
+        d0 = jnp.zeros(m.tangent_dim(x), dtype=x.dtype)
+
+        def r_of_delta(d, k=k, m=m, x=x):
+            a = list(args)
+            a[k] = m.retract(x, d)
+            return jnp.ravel(residual_fn(*a))
+
+        out.append(jax.jacfwd(r_of_delta)(d0))
+    return out
+
+
+def check_jacobian(
+    residual_fn: Callable,
+    jacobian_fn: Callable,
+    args: Sequence,
+    *,
+    manifolds: Sequence[Manifold] | None = None,
+    wrt: Sequence[int] | None = None,
+    names: Sequence[str] | None = None,
+) -> JacobianReport:
+    """Compare ``jacobian_fn(*args)`` with autodiff Jacobians in the tangent space.
+
+    Args:
+      residual_fn: ``r = residual_fn(*args)``, any shape (it is flattened).
+      jacobian_fn: returns one Jacobian per entry of ``wrt`` (a tuple, or a single
+        array when ``wrt`` has one entry), each of shape ``(r.size, tangent_dim)``.
+      args: the point of linearization.
+      manifolds: one :class:`~jaxvio.manifold.Manifold` per argument (default:
+        all Euclidean).
+      wrt: indices of the arguments differentiated (default: all).
+      names: labels for the report.
+    """
+    args = list(args)
+    if manifolds is None:
+        manifolds = [EUCLIDEAN] * len(args)
+    if len(manifolds) != len(args):
+        raise ValueError(f"manifolds has {len(manifolds)} entries for {len(args)} arguments")
+    wrt = list(range(len(args))) if wrt is None else list(wrt)
+    names = [f"arg{k}" for k in wrt] if names is None else list(names)
+    analytic = jacobian_fn(*args)
+    if not isinstance(analytic, (tuple, list)):
+        analytic = (analytic,)
+    if len(analytic) != len(wrt):
+        raise ValueError(f"jacobian_fn returned {len(analytic)} blocks, expected {len(wrt)} (one per wrt)")
+    reference = autodiff_jacobians(residual_fn, args, manifolds, wrt)
+    blocks = []
+    for name, Ja, Jr in zip(names, analytic, reference):
+        Ja, Jr = np.asarray(Ja, dtype=np.float64), np.asarray(Jr)
+        if Ja.shape != Jr.shape:
+            raise ValueError(f"block {name}: analytic Jacobian has shape {Ja.shape}, expected {Jr.shape}")
+        err = float(np.max(np.abs(Ja - Jr))) if Jr.size else 0.0
+        scale = float(np.max(np.abs(Jr))) if Jr.size else 0.0
+        blocks.append(BlockError(name, tuple(Jr.shape), err, err / max(scale, 1e-300), scale))
+    return JacobianReport(tuple(blocks))

@@ -1,0 +1,90 @@
+"""Powell's dogleg trust-region method (Madsen, Nielsen & Tingleff, Algorithm 3.21).
+
+With ``g = −b`` the gradient, the steepest-descent step is ``h_sd = α b`` with
+``α = ‖g‖² / (gᵀ H g)`` (the minimizer of the model along ``−g``) and the
+Gauss-Newton step solves ``H h_gn = b``.  Inside the trust radius ``Δ``:
+
+* ``‖h_gn‖ ≤ Δ``:      ``h = h_gn``
+* ``‖α g‖ ≥ Δ``:       ``h = (Δ/‖g‖) b``
+* otherwise:          ``h = h_sd + β (h_gn − h_sd)`` with ``‖h‖ = Δ``.
+
+Gain ratio with the model decrease ``L(0) − L(h) = bᵀh − ½ hᵀ H h``; radius update
+``ρ > ¾ → Δ = max(Δ, 3‖h‖)``, ``ρ < ¼ → Δ = Δ/2``.  ``h_gn`` and ``h_sd`` depend only
+on the linearization, so a rejected step costs no new solve.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from .common import Tolerances, after_step_status, all_finite, initial_status, tree_select
+from .result import Result, Status, Trace
+
+
+def _steps(sys):
+    b = sys.b
+    gHg = jnp.dot(b, sys.matvec(b))
+    alpha = jnp.where(gHg > 0, jnp.dot(b, b) / jnp.where(gHg > 0, gHg, 1.0), 0.0)
+    h_gn, ok = sys.solve(jnp.zeros_like(b))
+    # If H is singular, fall back to the steepest-descent leg alone.
+    return alpha * b, jnp.where(ok, h_gn, alpha * b)
+
+
+def _dogleg(h_sd, h_gn, b, radius):
+    n_gn, n_sd, n_b = jnp.linalg.norm(h_gn), jnp.linalg.norm(h_sd), jnp.linalg.norm(b)
+    sd_clip = radius / jnp.maximum(n_b, 1e-300) * b
+    d = h_gn - h_sd
+    dd, ad = jnp.dot(d, d), jnp.dot(h_sd, d)
+    c = jnp.dot(h_sd, h_sd) - radius**2
+    beta = (-ad + jnp.sqrt(jnp.maximum(ad * ad - dd * c, 0.0))) / jnp.maximum(dd, 1e-300)
+    blend = h_sd + beta * d
+    return jnp.where(n_gn <= radius, h_gn, jnp.where(n_sd >= radius, sd_clip, blend))
+
+
+def solve(problem, x0, data, tol: Tolerances, *, max_iterations: int) -> Result:
+    system, cost = problem.linearize(x0, data)
+    h_sd, h_gn = _steps(system)
+    g_inf = jnp.max(jnp.abs(system.b))
+    state = dict(x=x0, cost=cost, system=system, h_sd=h_sd, h_gn=h_gn, radius=jnp.asarray(tol.radius0, jnp.float64),
+                 k=jnp.int32(0), status=initial_status(g_inf, cost, tol), solves=jnp.int32(1),
+                 accepted=jnp.int32(0), g_inf=g_inf, trace=Trace.empty(max_iterations))
+
+    def body(s):
+        x, F, sys, radius = s["x"], s["cost"], s["system"], s["radius"]
+        h = _dogleg(s["h_sd"], s["h_gn"], sys.b, radius)
+        step = jnp.linalg.norm(h)
+        small = step <= tol.xtol * (problem.norm(x) + tol.xtol)
+        x_new = problem.retract(x, h)
+        F_new = problem.cost(x_new, data)
+        pred = jnp.dot(sys.b, h) - 0.5 * jnp.dot(h, sys.matvec(h))
+        rho = jnp.where(jnp.isfinite(F_new) & (pred > 0), (F - F_new) / pred, -jnp.inf)
+        want = (rho > 0) & ~small
+
+        def relin():
+            ns, Fl = problem.linearize(x_new, data)
+            a, g = _steps(ns)
+            return ns, Fl, a, g
+
+        new_sys, F_lin, n_sd, n_gn = jax.lax.cond(want, relin, lambda: (sys, F, s["h_sd"], s["h_gn"]))
+        accept = want & all_finite((new_sys, n_sd, n_gn)) & jnp.isfinite(F_lin)
+        rho = jnp.where(want & ~accept, -jnp.inf, rho)
+        radius = jnp.where(rho > 0.75, jnp.maximum(radius, 3.0 * step), jnp.where(rho < 0.25, 0.5 * radius, radius))
+        x = tree_select(accept, x_new, x)
+        sys = tree_select(accept, new_sys, sys)
+        F_next = jnp.where(accept, F_lin, F)
+        g_inf = jnp.max(jnp.abs(sys.b))
+        tiny_radius = radius <= tol.xtol * (problem.norm(x) + tol.xtol)
+        status = after_step_status(k=s["k"], max_iterations=max_iterations, accepted=accept, small_step=small | tiny_radius,
+                                   grad_inf=g_inf, cost=F_next, old_cost=F, tol=tol, diverged=jnp.asarray(False),
+                                   predicted=pred)
+        solves = s["solves"] + accept.astype(jnp.int32)
+        trace = s["trace"].record(s["k"], cost=F_next, mu=s["radius"], rho=rho, accepted=accept, grad_inf=g_inf,
+                                  step_norm=step, linear_solves=solves)
+        return dict(x=x, cost=F_next, system=sys, h_sd=tree_select(accept, n_sd, s["h_sd"]),
+                    h_gn=tree_select(accept, n_gn, s["h_gn"]), radius=radius, k=s["k"] + 1, status=status,
+                    solves=solves, accepted=s["accepted"] + accept.astype(jnp.int32), g_inf=g_inf, trace=trace)
+
+    s = jax.lax.while_loop(lambda s: s["status"] == Status.RUNNING, body, state)
+    return Result(x=s["x"], cost=s["cost"], initial_cost=cost, iterations=s["k"], accepted_steps=s["accepted"],
+                  linear_solves=s["solves"], grad_inf=s["g_inf"], status=s["status"], trace=s["trace"])

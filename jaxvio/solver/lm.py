@@ -1,0 +1,85 @@
+"""Levenberg-Marquardt (Madsen, Nielsen & Tingleff, Algorithm 3.16) under ``jit``.
+
+One iteration, all inside ``lax.while_loop``:
+
+1. solve ``(H + D) δ = b`` with the strategy's damping ``D`` (seed eq. 4 / 8),
+2. stop if ``‖δ‖ ≤ ε₂(‖x‖ + ε₂)``,
+3. evaluate ``F(x ⊞ δ)`` and the gain ratio ``ρ`` (seed eqs. 10-11);
+   a non-finite cost, a failed solve or a non-finite new linearization count as
+   ``ρ = −∞`` (rejected like any bad step),
+4. accepted: move and re-linearize; rejected: keep ``x`` *and its linearization*,
+5. update ``μ`` (strategy) and run the stopping tests.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from .common import Tolerances, after_step_status, all_finite, initial_status, tree_select
+from .damping import Strategy
+from .result import Result, Status, Trace
+
+ALPHA_MIN = 0.1  # lower bound of Gavin's quadratic line-search factor
+
+
+def solve(problem, x0, data, tol: Tolerances, *, strategy: Strategy, max_iterations: int) -> Result:
+    system, cost = problem.linearize(x0, data)
+    g_inf = jnp.max(jnp.abs(system.b))
+    mu0 = strategy.initial(tol.tau, system.diag())
+    state = dict(
+        x=x0, cost=cost, system=system, mu=mu0, nu=jnp.asarray(2.0), k=jnp.int32(0),
+        status=initial_status(g_inf, cost, tol), solves=jnp.int32(0), accepted=jnp.int32(0),
+        g_inf=g_inf, trace=Trace.empty(max_iterations),
+    )
+
+    def body(s):
+        x, F, sys = s["x"], s["cost"], s["system"]
+        D = strategy.damping(s["mu"], sys.diag())
+        dx, ok = sys.solve(D)
+        step = jnp.linalg.norm(dx)
+        small = ok & (step <= tol.xtol * (problem.norm(x) + tol.xtol))
+        x_new = problem.retract(x, dx)
+        F_new = problem.cost(x_new, data)
+        alpha = jnp.asarray(1.0)
+        if strategy.quadratic_line_search:
+            # Gavin type 2: one quadratic line search along δ, then evaluate at αδ.
+            bh = jnp.dot(sys.b, dx)
+            den = (F_new - F) + 2.0 * bh
+            alpha = jnp.where(jnp.isfinite(den) & (den > 0) & (bh > 0), bh / den, 1.0)
+            # Safeguard (not in Gavin): a wild overshoot gives α → 0, a null step and
+            # no change of λ, so the loop would stall; keep α ≥ 0.1.
+            alpha = jnp.maximum(alpha, ALPHA_MIN)
+            dx = alpha * dx
+            x_new = problem.retract(x, dx)
+            F_new = problem.cost(x_new, data)
+            step = jnp.linalg.norm(dx)
+        pred = 0.5 * jnp.dot(dx, D * dx + sys.b)  # seed eq. 11
+        rho = jnp.where(ok & jnp.isfinite(F_new) & (pred > 0), (F - F_new) / pred, -jnp.inf)
+        want = (rho > strategy.threshold) & ~small
+        new_sys, F_lin = jax.lax.cond(
+            want, lambda: problem.linearize(x_new, data), lambda: (sys, F)
+        )
+        accept = want & all_finite(new_sys) & jnp.isfinite(F_lin)
+        rho = jnp.where(want & ~accept, -jnp.inf, rho)
+        x = tree_select(accept, x_new, x)
+        sys = tree_select(accept, new_sys, sys)
+        F_next = jnp.where(accept, F_lin, F)
+        mu, nu = strategy.update(s["mu"], s["nu"], rho, accept, alpha, F_new - F)
+        g_inf = jnp.max(jnp.abs(sys.b))
+        status = after_step_status(
+            k=s["k"], max_iterations=max_iterations, accepted=accept, small_step=small, grad_inf=g_inf,
+            cost=F_next, old_cost=F, tol=tol, diverged=~jnp.isfinite(mu) | (mu > tol.mu_max),
+            predicted=jnp.where(ok, pred, -1.0),
+        )
+        solves = s["solves"] + 1
+        trace = s["trace"].record(
+            s["k"], cost=F_next, mu=s["mu"], rho=rho, accepted=accept, grad_inf=g_inf, step_norm=step,
+            linear_solves=solves,
+        )
+        return dict(x=x, cost=F_next, system=sys, mu=mu, nu=nu, k=s["k"] + 1, status=status, solves=solves,
+                    accepted=s["accepted"] + accept.astype(jnp.int32), g_inf=g_inf, trace=trace)
+
+    s = jax.lax.while_loop(lambda s: s["status"] == Status.RUNNING, body, state)
+    return Result(x=s["x"], cost=s["cost"], initial_cost=cost, iterations=s["k"], accepted_steps=s["accepted"],
+                  linear_solves=s["solves"], grad_inf=s["g_inf"], status=s["status"], trace=s["trace"])

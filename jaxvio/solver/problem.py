@@ -1,0 +1,128 @@
+"""A dense least-squares problem: residual blocks over a parameter pytree.
+
+``DenseProblem`` turns a user's ``residual_fn(x, *args)`` (with optional analytic
+Jacobian, per-leaf manifolds, square-root information and a robust kernel) into the
+small protocol every solver loop uses:
+
+* ``cost(x, data)``                 ``F(x) = ½ Σ_k ρ(‖L_k r_k(x)‖²)``
+* ``linearize(x, data)``            ``(system, F(x))`` with ``system`` a
+  :class:`~jaxvio.solver.linear.DenseSystem` (Triggs-corrected ``H``, ``b``)
+* ``exact_system(x, data)``         the same with the exact Hessian of ``F`` (Newton)
+* ``retract(x, δ)``                 ``x ⊞ δ`` leaf by leaf
+* ``norm(x)``                       ``‖x‖`` for the step test
+
+Structured problems (sliding window, bundle adjustment) implement the same
+protocol with a Schur-complement system instead of a dense one.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+
+from .. import robust as _robust
+from ..manifold import EUCLIDEAN, Manifold
+from .linear import DenseSystem
+
+
+def tree_norm(x) -> jnp.ndarray:
+    return jnp.sqrt(sum(jnp.sum(jnp.square(leaf)) for leaf in jax.tree_util.tree_leaves(x)))
+
+
+@dataclasses.dataclass(frozen=True)
+class DenseProblem:
+    residual_fn: Callable
+    jac: Callable | None
+    manifolds: tuple  # one Manifold per leaf of x
+    dims: tuple  # tangent dim per leaf
+    kernel: object
+    robust_mode: str
+
+    # ---- tangent space -------------------------------------------------------
+    @property
+    def tangent_dim(self) -> int:
+        return int(sum(self.dims))
+
+    def retract(self, x, dx):
+        leaves, tree = jax.tree_util.tree_flatten(x)
+        out, off = [], 0
+        for leaf, m, d in zip(leaves, self.manifolds, self.dims):
+            out.append(m.retract(leaf, dx[off : off + d]))
+            off += d
+        return jax.tree_util.tree_unflatten(tree, out)
+
+    norm = staticmethod(tree_norm)
+
+    # ---- residuals -----------------------------------------------------------
+    def blocks(self, x, data):
+        """Whitened residual blocks ``f_k = L_k r_k`` as an array ``(K, d)``."""
+        args, sqrt_info = data
+        r = jnp.asarray(self.residual_fn(x, *args))
+        r = r.reshape(r.shape[0], -1) if r.ndim >= 1 else r.reshape(1, 1)
+        if sqrt_info is not None:
+            r = jnp.einsum("ij,kj->ki", sqrt_info, r) if sqrt_info.ndim == 2 else jnp.einsum("kij,kj->ki", sqrt_info, r)
+        return r
+
+    def cost(self, x, data):
+        f = self.blocks(x, data)
+        rho = jax.vmap(lambda fk: self.kernel(jnp.dot(fk, fk))[0])(f)
+        return 0.5 * jnp.sum(rho)
+
+    def jacobian(self, x, data):
+        """Whitened Jacobian blocks ``(K, d, n)`` in the tangent space."""
+        args, sqrt_info = data
+        n = self.tangent_dim
+        if self.jac is not None:
+            J = jnp.asarray(self.jac(x, *args))
+        else:
+            J = jax.jacfwd(lambda d: jnp.asarray(self.residual_fn(self.retract(x, d), *args)))(
+                jnp.zeros(n, dtype=jnp.float64)
+            )
+        J = J.reshape(J.shape[0], -1, n)
+        if sqrt_info is not None:
+            J = jnp.einsum("ij,kjn->kin", sqrt_info, J) if sqrt_info.ndim == 2 else jnp.einsum("kij,kjn->kin", sqrt_info, J)
+        return J
+
+    def linearize(self, x, data):
+        f = self.blocks(x, data)
+        J = self.jacobian(x, data)
+        rho, Jt, rf = jax.vmap(lambda fk, Jk: _robust.weigh(self.kernel, fk, Jk, self.robust_mode))(f, J)
+        H = jnp.einsum("kdi,kdj->ij", Jt, Jt)
+        b = -jnp.einsum("kdi,kd->i", J, rf)
+        return DenseSystem(H, b), 0.5 * jnp.sum(rho)
+
+    def exact_system(self, x, data):
+        """Exact gradient and Hessian of ``F`` in the tangent space (for Newton)."""
+        n = self.tangent_dim
+        F = lambda d: self.cost(self.retract(x, d), data)  # noqa: E731
+        d0 = jnp.zeros(n, dtype=jnp.float64)
+        return DenseSystem(jax.hessian(F)(d0), -jax.grad(F)(d0)), F(d0)
+
+
+def make_problem(residual_fn, x0, *, jac=None, manifolds=None, kernel=None, robust_mode="triggs") -> DenseProblem:
+    leaves = jax.tree_util.tree_leaves(x0)
+    if manifolds is None:
+        manifolds = [EUCLIDEAN] * len(leaves)
+    elif isinstance(manifolds, Manifold):
+        manifolds = [manifolds] * len(leaves)
+    manifolds = tuple(manifolds)
+    if len(manifolds) != len(leaves):
+        raise ValueError(
+            f"manifolds: got {len(manifolds)} entries but x0 has {len(leaves)} leaves; "
+            "pass one Manifold per leaf (in jax.tree_util.tree_leaves order) or a single Manifold"
+        )
+    dims = []
+    for i, (leaf, m) in enumerate(zip(leaves, manifolds)):
+        if not isinstance(m, Manifold):
+            raise TypeError(f"manifolds[{i}] must be a jaxvio.manifold.Manifold, got {type(m).__name__}")
+        if m.ambient is not None and jnp.size(leaf) != m.ambient:
+            raise ValueError(
+                f"x0 leaf {i} has {jnp.size(leaf)} entries but manifold {m.name!r} expects {m.ambient}"
+            )
+        dims.append(m.tangent_dim(leaf))
+    if robust_mode not in _robust.MODES:
+        raise ValueError(f"robust_mode must be one of {_robust.MODES}, got {robust_mode!r}")
+    return DenseProblem(residual_fn, jac, manifolds, tuple(dims), _robust.get(kernel), robust_mode)
