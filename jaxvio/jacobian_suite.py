@@ -34,7 +34,23 @@ def _curve_poly(rng):
             (EUCLIDEAN,), None, ["p"])
 
 
-CASES = {"curve.exp": _curve_exp, "curve.poly": _curve_poly}
+def _vision(rng):
+    from . import pose, so3, vision
+    from .manifold import POSE
+
+    q = rng.normal(size=4)
+    pose_i = pose.make(rng.normal(size=3), q / np.linalg.norm(q))
+    pose_j = pose.compose(pose_i, pose.make(rng.normal(scale=0.3, size=3), so3.exp(rng.normal(scale=0.1, size=3))))
+    T_bc = pose.make(rng.normal(scale=0.05, size=3), so3.exp(rng.normal(size=3)))
+    uv_i, uv_j = rng.uniform(-0.4, 0.4, size=2), rng.uniform(-0.4, 0.4, size=2)
+    lam = np.array([rng.uniform(0.1, 0.5)])
+    return (lambda a, b, c, l: vision.residual(a, b, c, l[0], uv_i, uv_j),
+            lambda a, b, c, l: vision.jacobians(a, b, c, l[0], uv_i, uv_j),
+            (np.asarray(pose_i), np.asarray(pose_j), np.asarray(T_bc), lam), (POSE, POSE, POSE, EUCLIDEAN), None,
+            ["pose_i", "pose_j", "T_bc", "inv_depth"])
+
+
+CASES = {"curve.exp": _curve_exp, "curve.poly": _curve_poly, "vision": _vision}
 
 
 def register(name: str, builder) -> None:
