@@ -10,7 +10,7 @@ import jax
 
 jax.config.update("jax_enable_x64", True)
 
-from . import so3, pose, robust, check  # noqa: E402
+from . import so3, pose, manifold, robust, check  # noqa: E402
 from . import solver  # noqa: E402
 
 __version__ = "0.1.0"

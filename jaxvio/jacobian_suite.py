@@ -50,27 +50,32 @@ def _vision(rng):
             ["pose_i", "pose_j", "T_bc", "inv_depth"])
 
 
-CASES = {"curve.exp": _curve_exp, "curve.poly": _curve_poly, "vision": _vision}
+def _imu(rng):
+    from . import imu, so3
+    from .manifold import POSE
+
+    t = np.linspace(0.0, 0.5, 101)
+    ba, bg = 0.05 * rng.normal(size=3), 0.01 * rng.normal(size=3)
+    acc = np.stack([0.5 * np.sin(3 * t), 0.3 * np.cos(2 * t), 9.81 + 0.2 * np.sin(5 * t)], axis=1) + ba
+    gyr = np.stack([0.5 * np.sin(2 * t), -0.3 * np.cos(t), 0.8 + 0.4 * t], axis=1) + bg
+    pre = imu.preintegrate(t, acc, gyr, ba, bg, imu.ImuNoise.euroc())
+    pose_i = np.concatenate([rng.normal(size=3), np.asarray(so3.exp(rng.normal(size=3)))])
+    sb_i = np.concatenate([rng.normal(size=3), ba + 0.05 * rng.normal(size=3), bg + 0.02 * rng.normal(size=3)])
+    pose_j = np.concatenate([rng.normal(size=3), np.asarray(so3.exp(rng.normal(size=3)))])
+    sb_j = rng.normal(size=9)
+    return (lambda a, b, c, d: imu.residual(a, b, c, d, pre), lambda a, b, c, d: imu.jacobians(a, b, c, d, pre),
+            (pose_i, sb_i, pose_j, sb_j), (POSE, EUCLIDEAN, POSE, EUCLIDEAN), None,
+            ["pose_i", "speed_bias_i", "pose_j", "speed_bias_j"])
+
+
+CASES = {"curve.exp": _curve_exp, "curve.poly": _curve_poly, "vision": _vision, "imu": _imu}
 
 
 def register(name: str, builder) -> None:
     CASES[name] = builder
 
 
-def _optional_cases():
-    """Factors that live in modules which may not be importable (optional parts)."""
-    try:
-        from . import imu  # noqa: F401
-
-        if hasattr(imu, "jacobian_cases"):
-            for name, fn in imu.jacobian_cases().items():
-                CASES.setdefault(name, fn)
-    except ImportError:
-        pass
-
-
 def run(echo=print, seed: int = 0, rtol: float = RTOL) -> bool:
-    _optional_cases()
     rng = np.random.default_rng(seed)
     ok_all = True
     echo(f"{'factor':<22} {'block':<14} {'max |J|':>10} {'max abs err':>12} {'max rel err':>12}  ok")
