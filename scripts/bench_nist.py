@@ -1,0 +1,386 @@
+#!/usr/bin/env python
+"""Benchmark jaxvio's least-squares solvers on the 27 NIST StRD problems.
+
+For every problem and both NIST starting points, runs
+
+* ``jaxvio.solver.least_squares(method="lm")`` with each damping strategy
+  (nielsen, marquardt, gavin1, gavin2, gavin3),
+* ``method="dogleg"`` and ``method="gn"`` (Gauss-Newton with line search),
+* MINPACK's LM (``scipy.optimize.least_squares(method="lm")``) with the exact
+  JAX Jacobian, and with forward differences (scipy's ``jac="2-point"``),
+
+all with the exact ``jax.jacfwd`` Jacobian where a Jacobian is passed, and prints
+Markdown tables: the LRE (correct significant digits of the worst parameter,
+``jaxvio.datasets.nist.lre``) of every run, the iteration / linear-solve counts,
+and per column the number of runs with LRE >= 6 and the compile and run times.
+
+Timing: each solver is called twice from start 1; the first call includes
+tracing and XLA compilation (of the jitted solver loop, or of the residual and
+Jacobian for MINPACK), the second does not.  "compile" is the difference
+first - second, summed over problems; "run" is the sum of the second start-1
+call and the start-2 call.  Problems that share a model form and data shape
+(Gauss1-3, Lanczos1-3) reuse one compiled program, so their compile time is ~0.
+
+Usage::
+
+    python scripts/bench_nist.py                       # print the tables
+    python scripts/bench_nist.py --markdown-out docs/nist_benchmark.md
+    python scripts/bench_nist.py --write-baseline tests/nist_lre_baseline.json
+    python scripts/bench_nist.py --problems Misra1a,BoxBOD --columns nielsen,minpack
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import pathlib
+import platform
+import sys
+import time
+
+import jax
+import numpy as np
+import scipy
+import scipy.optimize
+
+# run from a checkout without installing: put the repository root on the path
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
+
+import jaxvio  # noqa: E402
+from jaxvio.datasets import nist  # noqa: E402
+
+PASS_DIGITS = 6.0
+
+# Options given to jaxvio's solver, the same for every problem and method.  The
+# tolerances are as tight as MINPACK's below: the runs stop when the step or the
+# relative decrease reaches rounding level (or no step decreases the cost any more),
+# so the LRE measures where the method ends up, not where a loose tolerance cut it
+# off.  1000 iterations leaves room for the slow starts (MGH09, MGH10, Bennett5
+# start 1 need several hundred).  tau is each strategy's default.
+SOLVER_OPTIONS = dict(max_iterations=10000, gtol=0.0, xtol=1e-15, ftol=1e-15)
+
+# MINPACK: the same tolerances; max_nfev well above what any run needs (Bennett5
+# start 1 takes ~800 evaluations); x_scale="jac" is MINPACK's own column scaling
+# (diag from the Jacobian's column norms, scipy's default for "lm" since 1.16 — set
+# explicitly so older scipy behaves the same).
+MINPACK_OPTIONS = dict(xtol=1e-15, ftol=1e-15, gtol=1e-15, max_nfev=20000, x_scale="jac")
+
+# column key -> (header, kind, keyword arguments)
+COLUMNS = {
+    "nielsen": ("LM nielsen", "jaxvio", dict(method="lm", strategy="nielsen")),
+    "marquardt": ("LM marquardt", "jaxvio", dict(method="lm", strategy="marquardt")),
+    "gavin1": ("LM gavin1", "jaxvio", dict(method="lm", strategy="gavin1")),
+    "gavin2": ("LM gavin2", "jaxvio", dict(method="lm", strategy="gavin2")),
+    "gavin3": ("LM gavin3", "jaxvio", dict(method="lm", strategy="gavin3")),
+    "dogleg": ("dogleg", "jaxvio", dict(method="dogleg")),
+    "gn": ("Gauss-Newton", "jaxvio", dict(method="gn")),
+    "minpack": ("MINPACK (exact J)", "minpack", dict(jac=True)),
+    "minpack_fd": ("MINPACK (2-point FD)", "minpack", dict(jac=False)),
+}
+
+
+@dataclasses.dataclass
+class Run:
+    lre: float = math.nan
+    iterations: int = -1  # jaxvio: iterations; MINPACK: residual evaluations (nfev)
+    linear_solves: int = -1  # jaxvio: linear solves; MINPACK: Jacobian evaluations (njev)
+    status: str = ""
+    seconds: float = math.nan  # wall time of this call (no compilation)
+    error: str = ""
+
+
+@dataclasses.dataclass
+class Cell:
+    runs: tuple  # (start 1, start 2)
+    compile_s: float = math.nan
+
+
+def _block(tree):
+    return jax.tree_util.tree_map(lambda a: a.block_until_ready() if hasattr(a, "block_until_ready") else a, tree)
+
+
+def run_jaxvio(problem, kwargs, options) -> Cell:
+    from jaxvio.solver import least_squares
+
+    f, jac, args = nist.residual_with_args(problem)
+
+    def call(b0):
+        t = time.perf_counter()
+        res = _block(least_squares(f, np.array(b0), args=args, jac=jac, **kwargs, **options))
+        return res, time.perf_counter() - t
+
+    def summarize(res, seconds):
+        x = np.asarray(res.x)
+        return Run(
+            lre=nist.lre(x, problem.certified),
+            iterations=int(res.iterations),
+            linear_solves=int(res.linear_solves),
+            status=res.message,
+            seconds=seconds,
+        )
+
+    runs = []
+    try:
+        _, first = call(problem.start1)
+        res1, second = call(problem.start1)
+        runs.append(summarize(res1, second))
+    except Exception as e:  # noqa: BLE001 - report, keep benchmarking
+        runs.append(Run(error=f"{type(e).__name__}: {e}"))
+        first = second = math.nan
+    try:
+        res2, t2 = call(problem.start2)
+        runs.append(summarize(res2, t2))
+    except Exception as e:  # noqa: BLE001
+        runs.append(Run(error=f"{type(e).__name__}: {e}"))
+    return Cell(tuple(runs), compile_s=first - second)
+
+
+def run_minpack(problem, use_jac: bool, options) -> Cell:
+    f, jac, args = nist.residual_with_args(problem)
+    f_jit, jac_jit = jax.jit(f), jax.jit(jac)
+
+    # Count the calls ourselves: scipy's nfev leaves out the evaluations made for
+    # finite differences.
+    calls = {"f": 0, "J": 0}
+
+    def fun(b):
+        calls["f"] += 1
+        return np.asarray(f_jit(b, *args))
+
+    def jacobian(b):
+        calls["J"] += 1
+        return np.asarray(jac_jit(b, *args))
+
+    def call(b0):
+        calls.update(f=0, J=0)
+        t = time.perf_counter()
+        r = scipy.optimize.least_squares(
+            fun, np.array(b0), jac=jacobian if use_jac else "2-point", method="lm", **options
+        )
+        seconds = time.perf_counter() - t
+        r.counted = dict(calls)
+        return r, seconds
+
+    def summarize(r, seconds):
+        return Run(
+            lre=nist.lre(r.x, problem.certified),
+            iterations=r.counted["f"],
+            linear_solves=r.counted["J"] if use_jac else -1,  # -1: no Jacobian evaluations
+            status=f"{r.status}: {r.message}",
+            seconds=seconds,
+        )
+
+    # The first call compiles the residual (and Jacobian); clear nothing between calls.
+    _, first = call(problem.start1)
+    r1, second = call(problem.start1)
+    r2, t2 = call(problem.start2)
+    return Cell((summarize(r1, second), summarize(r2, t2)), compile_s=first - second)
+
+
+def benchmark(names, columns, options, *, log=sys.stderr):
+    results = {}  # (name, col) -> Cell
+    for name in names:
+        p = nist.load(name)
+        for col in columns:
+            _, kind, kw = COLUMNS[col]
+            if kind == "jaxvio":
+                cell = run_jaxvio(p, kw, options)
+            else:
+                cell = run_minpack(p, kw["jac"], MINPACK_OPTIONS)
+            results[name, col] = cell
+            lres = " ".join(f"{_floor1(r.lre):5.1f}" if not r.error else "  err" for r in cell.runs)
+            print(f"  {name:9s} {col:11s} LRE {lres}  compile {cell.compile_s:6.2f}s", file=log, flush=True)
+    return results
+
+
+# ----------------------------------------------------------------------------------
+# Markdown
+# ----------------------------------------------------------------------------------
+
+
+def _fmt_lre(r: Run) -> str:
+    if r.error:
+        return "error"
+    s = f"{_floor1(r.lre):.1f}"
+    return s if r.lre >= PASS_DIGITS else f"**{s}**"
+
+
+def _floor1(v: float) -> float:
+    """Round down to one decimal (so a run shown as 6.0 really has LRE >= 6)."""
+    return math.floor(v * 10.0) / 10.0 if math.isfinite(v) else v
+
+
+def markdown(names, columns, results, options) -> str:
+    heads = [COLUMNS[c][0] for c in columns]
+    out = []
+    out.append("# NIST StRD nonlinear regression: jaxvio solvers vs MINPACK\n")
+    out.append(
+        f"LRE = correct significant digits of the worst parameter against NIST's certified "
+        f"values (clipped to [0, {nist.LRE_MAX_DIGITS:g}]; NIST prints 11 digits), rounded "
+        f"down to one decimal. "
+        f"**Bold**: LRE < {PASS_DIGITS:g}. Exact `jax.jacfwd` Jacobian for every jaxvio "
+        f"column and for \"MINPACK (exact J)\"; \"MINPACK (2-point FD)\" gives MINPACK forward "
+        f"differences (scipy's `jac='2-point'`).\n"
+    )
+    minpack_args = ", ".join(f"{k}={v!r}" for k, v in MINPACK_OPTIONS.items())
+    out.append(
+        f"jaxvio options (all problems, all methods): `{options}`, tau = strategy default. "
+        f"MINPACK: `scipy.optimize.least_squares(method='lm', {minpack_args})`.\n"
+    )
+    out.append(
+        f"Environment: Python {platform.python_version()}, jax {jax.__version__} "
+        f"({jax.default_backend()}), scipy {scipy.__version__}, numpy {np.__version__}, "
+        f"jaxvio {jaxvio.__version__}, {platform.machine()}.\n"
+    )
+
+    # summary
+    out.append("## Summary\n")
+    out.append("| | " + " | ".join(heads) + " |")
+    out.append("|---|" + "---:|" * len(columns))
+    n_runs = 2 * len(names)
+
+    def row(label, fn):
+        out.append(f"| {label} | " + " | ".join(fn(c) for c in columns) + " |")
+
+    def runs_of(c):
+        return [r for n in names for r in results[n, c].runs]
+
+    row(f"runs with LRE >= {PASS_DIGITS:g} (of {n_runs})",
+        lambda c: str(sum((not r.error) and r.lre >= PASS_DIGITS for r in runs_of(c))))
+    row("median LRE", lambda c: f"{np.nanmedian([r.lre for r in runs_of(c)]):.1f}")
+    row("iterations (MINPACK: residual evals), total",
+        lambda c: str(sum(max(r.iterations, 0) for r in runs_of(c))))
+    row("linear solves (MINPACK: Jacobian evals), total",
+        lambda c: "-" if all(r.linear_solves < 0 for r in runs_of(c))
+        else str(sum(max(r.linear_solves, 0) for r in runs_of(c))))
+    row("compile time, total [s]",
+        lambda c: f"{np.nansum([results[n, c].compile_s for n in names]):.1f}")
+    row("run time, total [ms]",
+        lambda c: f"{1e3 * np.nansum([r.seconds for r in runs_of(c)]):.0f}")
+    out.append("")
+    out.append(
+        "Compile time = first call minus second call from start 1, summed over problems; "
+        "run time = second start-1 call plus the start-2 call, summed.\n"
+    )
+
+    # LRE table
+    out.append("## LRE per run\n")
+    out.append("| problem | difficulty | start | " + " | ".join(heads) + " |")
+    out.append("|---|---|---:|" + "---:|" * len(columns))
+    for n in names:
+        p = nist.load(n)
+        for s in (0, 1):
+            cells = [_fmt_lre(results[n, c].runs[s]) for c in columns]
+            out.append(f"| {n} | {p.difficulty} | {s + 1} | " + " | ".join(cells) + " |")
+    out.append("")
+
+    # iterations table
+    out.append("## Iterations / linear solves per run\n")
+    out.append(
+        "jaxvio: `iterations/linear solves`; MINPACK: `residual evaluations/Jacobian "
+        "evaluations` (with finite differences the residual evaluations include those made "
+        "for the difference quotients).\n"
+    )
+    out.append("| problem | start | " + " | ".join(heads) + " |")
+    out.append("|---|---:|" + "---:|" * len(columns))
+    for n in names:
+        for s in (0, 1):
+            cells = []
+            for c in columns:
+                r = results[n, c].runs[s]
+                ls = "-" if r.linear_solves < 0 else str(r.linear_solves)
+                cells.append("error" if r.error else f"{r.iterations}/{ls}")
+            out.append(f"| {n} | {s + 1} | " + " | ".join(cells) + " |")
+    out.append("")
+
+    # failures and errors
+    bad = [
+        (n, s + 1, c, results[n, c].runs[s])
+        for n in names
+        for c in columns
+        for s in (0, 1)
+        if results[n, c].runs[s].error or results[n, c].runs[s].lre < PASS_DIGITS
+    ]
+    if bad:
+        out.append(f"## Runs below LRE {PASS_DIGITS:g}\n")
+        out.append("| problem | start | column | LRE | stop reason |")
+        out.append("|---|---:|---|---:|---|")
+        for n, s, c, r in bad:
+            reason = r.error or r.status
+            out.append(f"| {n} | {s} | {COLUMNS[c][0]} | {_floor1(r.lre):.1f} | {reason} |")
+        out.append("")
+    return "\n".join(out)
+
+
+def write_baseline(path, names, results, options, column="nielsen"):
+    """LRE of each run, rounded *down* to one decimal, for tests/test_nist.py."""
+    _, kind, kw = COLUMNS[column]
+    assert kind == "jaxvio"
+    table = {}
+    for n in names:
+        vals = []
+        for r in results[n, column].runs:
+            if r.error:
+                raise RuntimeError(f"{n}: {r.error}")
+            vals.append(_floor1(r.lre))
+        table[n] = vals
+    doc = {
+        "description": (
+            "LRE (correct significant digits, jaxvio.datasets.nist.lre) of jaxvio.solver.least_squares "
+            "on the NIST StRD problems from start 1 and start 2, rounded down to 1 decimal. "
+            "tests/test_nist.py requires lre >= value - 0.05. Regenerate with "
+            "`python scripts/bench_nist.py --columns nielsen --write-baseline tests/nist_lre_baseline.json`."
+        ),
+        "method": kw["method"],
+        "strategy": kw["strategy"],
+        "options": options,
+        "generated_with": {"jax": jax.__version__, "numpy": np.__version__, "python": platform.python_version()},
+        "lre": table,
+    }
+    # one line per problem, for readable diffs
+    body = json.dumps({k: v for k, v in doc.items() if k != "lre"}, indent=1)[:-2]
+    rows = ",\n".join(f"  {json.dumps(n)}: {json.dumps(v)}" for n, v in table.items())
+    text = body + ',\n "lre": {\n' + rows + "\n }\n}\n"
+    assert json.loads(text) == doc
+    pathlib.Path(path).write_text(text)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--problems", help="comma-separated subset of problem names (default: all 27)")
+    ap.add_argument("--columns", default=",".join(COLUMNS),
+                    help=f"comma-separated subset of {','.join(COLUMNS)} (default: all)")
+    ap.add_argument("--markdown-out", metavar="PATH", help="also write the Markdown tables to PATH")
+    ap.add_argument("--write-baseline", metavar="PATH",
+                    help="write the LM-nielsen LRE table (rounded down to 0.1) as JSON to PATH")
+    ap.add_argument("--max-iterations", type=int, default=SOLVER_OPTIONS["max_iterations"])
+    ap.add_argument("--quiet", action="store_true", help="no per-problem progress on stderr")
+    a = ap.parse_args(argv)
+
+    names = [nist.load(n).name for n in a.problems.split(",")] if a.problems else list(nist.names())
+    columns = [c.strip() for c in a.columns.split(",") if c.strip()]
+    for c in columns:
+        if c not in COLUMNS:
+            ap.error(f"unknown column {c!r}; choose from {', '.join(COLUMNS)}")
+    if a.write_baseline and "nielsen" not in columns:
+        ap.error("--write-baseline needs the nielsen column")
+    if a.write_baseline and len(names) != len(nist.names()):
+        ap.error("--write-baseline needs all 27 problems (leave out --problems)")
+    options = dict(SOLVER_OPTIONS, max_iterations=a.max_iterations)
+
+    log = open("/dev/null", "w") if a.quiet else sys.stderr
+    t0 = time.perf_counter()
+    results = benchmark(names, columns, options, log=log)
+    text = markdown(names, columns, results, options)
+    text += f"\nTotal benchmark wall time: {time.perf_counter() - t0:.0f} s.\n"
+    print(text)
+    if a.markdown_out:
+        pathlib.Path(a.markdown_out).write_text(text)
+    if a.write_baseline:
+        write_baseline(a.write_baseline, names, results, options)
+
+
+if __name__ == "__main__":
+    main()
