@@ -1,0 +1,94 @@
+"""``jaxvio demo``: the sliding-window VIO on the built-in simulated sequence.
+
+Runs :class:`jaxvio.window.SlidingWindowEstimator` over the course's standard
+sequence (``jaxvio.sim.simulate``, 20 s, default noise), IMU-only dead reckoning
+from the same start, and reports ATE / RPE against ground truth, the time per
+window solve after compilation, the compile time, and a plot.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+
+from . import eval as _eval
+from . import imu as _imu
+from . import sim as _sim
+from .window import SlidingWindowEstimator, WindowConfig
+
+
+def dead_reckoning(seq, frames, pose0, sb0):
+    """IMU-only propagation through the camera frames ``frames`` from ``(pose0, sb0)``."""
+    noise = seq.imu_noise_model()
+    poses = [np.asarray(pose0)]
+    p, sb = np.asarray(pose0), np.asarray(sb0)
+    for a, b in zip(frames[:-1], frames[1:]):
+        t, acc, gyr = seq.imu_segment(seq.t_cam[a], seq.t_cam[b])
+        pre = _imu.preintegrate(t, acc, gyr, sb[3:6], sb[6:9], noise, keep_samples=False)
+        p, sb = (np.asarray(v) for v in _imu.predict(p, sb, pre, seq.gravity))
+        poses.append(p)
+    return np.array(poses)
+
+
+def run_simulated(*, duration: float = 20.0, keyframe_every: int = 1, n_random_landmarks: int = 114,
+                  config: WindowConfig = WindowConfig(), seed: int = 0, progress=None, **sim_kw) -> dict:
+    """Run the estimator on a simulated sequence; returns metrics and trajectories."""
+    seq = _sim.simulate(duration=duration, n_random_landmarks=n_random_landmarks, seed=seed, **sim_kw)
+    gt = np.asarray(seq.body_poses)
+    frames = list(range(0, len(seq.t_cam), keyframe_every))
+    est = SlidingWindowEstimator(seq.imu_noise_model(), seq.T_bc, config, gravity=seq.gravity)
+    est.initialize(seq.t_cam[0], gt[0], seq.speed_bias(0))
+    times = []
+    for n, (a, b) in enumerate(zip(frames[:-1], frames[1:])):
+        t0 = time.perf_counter()
+        est.add_frame(seq.t_cam[b], seq.imu_segment(seq.t_cam[a], seq.t_cam[b]), *seq.frame(b))
+        times.append(time.perf_counter() - t0)
+        if progress is not None:
+            progress(n + 1, len(frames) - 1, est)
+    P = np.array([f.pose for f in est.online])
+    ref = gt[frames]
+    dr = dead_reckoning(seq, frames, gt[0], seq.speed_bias(0))
+    out = dict(
+        seq=seq, frames=frames, estimate=P, reference=ref, dead_reckoning=dr, estimator=est,
+        frame_times=np.array(times),
+        ate_se3=_eval.ate(P, ref, align="se3"), ate_4dof=_eval.ate(P, ref, align="4dof"),
+        rpe=_eval.rpe(P, ref, delta=1.0, unit="seconds", t=seq.t_cam[frames]),
+        dr_ate_se3=_eval.ate(dr, ref, align="se3"), dr_ate_4dof=_eval.ate(dr, ref, align="4dof"),
+        dr_rpe=_eval.rpe(dr, ref, delta=1.0, unit="seconds", t=seq.t_cam[frames]),
+    )
+    return out
+
+
+def plot(result, path) -> Path:
+    from . import plotting
+
+    P, R, D = result["estimate"], result["reference"], result["dead_reckoning"]
+    series = {"ground truth": (R[:, 0], R[:, 1]), "jaxvio VIO": (P[:, 0], P[:, 1])}
+    # dead reckoning leaves the picture within seconds; show its first few seconds only
+    lim = 3.0 * (np.ptp(R[:, :2]) + 1.0)
+    keep = np.all(np.abs(D[:, :2] - R[:, :2].mean(0)) < lim, axis=1)
+    n = int(np.argmin(keep)) if not keep.all() else len(keep)
+    series["IMU dead reckoning"] = (D[:n, 0], D[:n, 1])
+    return plotting.line_plot(path, series, title="Estimated vs true trajectory (top view)", xlabel="x [m]",
+                              ylabel="y [m]", equal=True)
+
+
+def report(result, echo=print) -> None:
+    est = result["estimator"]
+    ft = result["frame_times"]
+    echo(f"frames processed: {len(ft)}  window: {est.F} keyframes, up to {est.M} landmarks; "
+         f"landmarks removed as outliers: {est.n_outliers_removed}")
+    echo("| trajectory | ATE RMSE SE(3) [m] | ATE RMSE 4-DoF [m] | ATE max 4-DoF [m] | RPE 1 s trans. RMSE [m] | "
+         "RPE 1 s rot. RMSE [deg] |")
+    echo("|---|---|---|---|---|---|")
+    for name, a, a4, r in (("jaxvio VIO", result["ate_se3"], result["ate_4dof"], result["rpe"]),
+                           ("IMU dead reckoning", result["dr_ate_se3"], result["dr_ate_4dof"], result["dr_rpe"])):
+        echo(f"| {name} | {a.rmse:.4f} | {a4.rmse:.4f} | {a4.max:.4f} | {r.trans.rmse:.4f} | {r.rot.rmse:.4f} |")
+    ratio = result["dr_ate_4dof"].rmse / max(result["ate_4dof"].rmse, 1e-300)
+    echo(f"VIO is {ratio:.0f}x better than dead reckoning (ATE RMSE, 4-DoF alignment: translation + yaw).")
+    iters = np.array(est.solve_iterations)
+    echo(f"time per frame after compilation: median {1e3 * np.median(ft[3:]):.1f} ms "
+         f"(window solve + marginalization + bookkeeping; {np.median(iters):.0f} LM iterations per solve); "
+         f"first frames (compilation): {ft[0] + ft[1]:.1f} s")

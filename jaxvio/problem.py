@@ -1,0 +1,332 @@
+"""The sliding-window problem of seed eq. 19: prior + IMU + visual factors.
+
+Variables (fixed capacity, masks for empty slots, so a moving window never
+recompiles)::
+
+    frames     x_k = [p, q, v, b_a, b_g]       k = 0 … F−1    (F = N + 1 slots)
+    landmarks  λ_m (inverse depth in host)     m = 0 … M−1
+
+Tangent layout: ``[δx_0 … δx_{F−1}, δλ_0 … δλ_{M−1}]`` with the 15-dim frame
+tangent ``δx_k = [δp, δθ, δv, δb_a, δb_g]`` (``p + δp``, ``q ⊗ Exp(δθ)``, additive
+rest), so the frame part is ``15F`` long.
+
+Factor groups, each evaluated with one ``vmap``:
+
+* **IMU** (slot ``k`` → ``k+1``, ``F−1`` of them): :func:`jaxvio.imu.residual`,
+  whitened by the square-root information of the preintegrated covariance, plain L2.
+* **visual** (landmark ``m`` seen in frame ``j`` ≠ its host, ``M·F`` slots):
+  :func:`jaxvio.vision.residual`, whitened by ``sqrt_info`` (VINS-Mono: 460/1.5),
+  robust kernel with the Triggs correction (:func:`jaxvio.robust.weigh`).
+* **prior** (marginalization): a linear factor ``r = r₀ + J₀ (x ⊟ x_lin)`` over the
+  frame tangents.
+
+Each group supplies its residual and its Jacobian (analytic, or ``jax.jacfwd`` of the
+residual, chosen with ``WindowProblem.jacobians``); assembly scatter-adds
+``J̃ᵀJ̃`` and ``−Jᵀρ'f`` into ``H_pp`` (frames, dense ``15F×15F``), ``H_pl`` (frames ×
+landmarks) and the diagonal ``H_ll``.  :class:`SchurSystem` solves the damped normal
+equations by eliminating the landmarks (1×1 blocks), a dense Cholesky of the reduced
+``15F×15F`` system, and back-substitution.  The LM loop is
+:func:`jaxvio.solver.lm.solve`, the same as for every other problem.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+
+from . import imu as _imu
+from . import pose as _pose
+from . import robust as _robust
+from . import so3
+from . import vision as _vision
+from .solver.linear import cholesky_solve
+
+FRAME_DIM = 15
+
+
+# ----------------------------------------------------------------------------- pytrees
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class WindowState:
+    """Estimated variables: ``poses (F, 7)``, ``speed_bias (F, 9)``, ``inv_depth (M,)``."""
+
+    poses: jnp.ndarray
+    speed_bias: jnp.ndarray
+    inv_depth: jnp.ndarray
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class Prior:
+    """Linear prior ``r = r₀ + J₀ (x ⊟ x_lin)`` over the frame tangents.
+
+    ``J`` is ``(15F, 15F)`` (rows beyond the prior's rank are zero), ``r`` ``(15F,)``;
+    ``poses_lin``, ``speed_bias_lin`` the linearization point.
+    """
+
+    J: jnp.ndarray
+    r: jnp.ndarray
+    poses_lin: jnp.ndarray
+    speed_bias_lin: jnp.ndarray
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class WindowData:
+    """Measurements and masks of one window (fixed shapes)."""
+
+    frame_mask: jnp.ndarray  # (F,) bool
+    imu_pre: object  # Preintegrated stacked over F−1 segments (slot k → k+1)
+    imu_sqrt_info: jnp.ndarray  # (F−1, 15, 15)
+    imu_mask: jnp.ndarray  # (F−1,) bool
+    host: jnp.ndarray  # (M,) int32 host slot of each landmark
+    uv_host: jnp.ndarray  # (M, 2) normalized coordinates in the host
+    lm_mask: jnp.ndarray  # (M,) bool
+    obs_uv: jnp.ndarray  # (M, F, 2) normalized coordinates in frame j
+    obs_mask: jnp.ndarray  # (M, F) bool (host entries ignored)
+    T_bc: jnp.ndarray  # (7,)
+    gravity: jnp.ndarray  # (3,)
+    vis_sqrt_info: jnp.ndarray  # scalar
+    prior: Prior
+
+
+# ----------------------------------------------------------------------------- manifold
+
+
+def frame_plus(pose, sb, d):
+    """``x_k ⊞ δx_k`` for one frame."""
+    return _pose.plus(pose, d[:6]), sb + d[6:]
+
+
+def frame_minus(pose, sb, pose0, sb0):
+    """``x ⊟ x₀`` (15,) so that ``x₀ ⊞ (x ⊟ x₀) = x``."""
+    return jnp.concatenate([pose[:3] - pose0[:3], so3.minus(pose[3:], pose0[3:]), sb - sb0])
+
+
+# ----------------------------------------------------------------------------- Schur system
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class SchurSystem:
+    """Normal equations with the landmark block diagonal::
+
+        [H_pp   H_pl] [δp]   [b_p]
+        [H_plᵀ  H_ll] [δl] = [b_l],     H_ll = diag(h_ll)
+
+    ``solve`` eliminates the landmarks: ``S = A − H_pl C⁻¹ H_plᵀ``,
+    ``S δp = b_p − H_pl C⁻¹ b_l``, ``δl = C⁻¹ (b_l − H_plᵀ δp)`` with
+    ``A = H_pp + D_p`` and ``C = H_ll + D_l``.
+    """
+
+    H_pp: jnp.ndarray
+    H_pl: jnp.ndarray
+    h_ll: jnp.ndarray
+    b: jnp.ndarray
+
+    @property
+    def n_p(self) -> int:
+        return self.H_pp.shape[0]
+
+    def diag(self):
+        return jnp.concatenate([jnp.diag(self.H_pp), self.h_ll])
+
+    def gradient(self):
+        return -self.b
+
+    def matvec(self, v):
+        vp, vl = v[: self.n_p], v[self.n_p :]
+        return jnp.concatenate([self.H_pp @ vp + self.H_pl @ vl, self.H_pl.T @ vp + self.h_ll * vl])
+
+    def reduced(self, damping):
+        """The Schur complement ``S`` and its right-hand side, with damping."""
+        bp, bl = self.b[: self.n_p], self.b[self.n_p :]
+        c = self.h_ll + damping[self.n_p :]
+        cinv = jnp.where(c > 0, 1.0 / jnp.where(c > 0, c, 1.0), 0.0)
+        S = self.H_pp + jnp.diag(damping[: self.n_p]) - (self.H_pl * cinv) @ self.H_pl.T
+        return 0.5 * (S + S.T), bp - self.H_pl @ (cinv * bl), cinv
+
+    def solve(self, damping):
+        S, rhs, cinv = self.reduced(damping)
+        dp, ok = cholesky_solve(S, rhs)
+        dl = cinv * (self.b[self.n_p :] - self.H_pl.T @ dp)
+        dx = jnp.concatenate([dp, dl])
+        ok = ok & jnp.all(jnp.isfinite(dx))
+        return jnp.where(ok, dx, 0.0), ok
+
+    def dense(self):
+        """The full ``H`` (for tests and pictures)."""
+        top = jnp.concatenate([self.H_pp, self.H_pl], axis=1)
+        bot = jnp.concatenate([self.H_pl.T, jnp.diag(self.h_ll)], axis=1)
+        return jnp.concatenate([top, bot], axis=0)
+
+
+# ----------------------------------------------------------------------------- the problem
+
+
+@dataclasses.dataclass(frozen=True)
+class WindowProblem:
+    """Static description of the window problem (hashable: it keys the jit cache).
+
+    ``jacobians``: ``"analytic"`` (hand-derived, default) or ``"autodiff"``
+    (``jax.jacfwd`` of each factor's residual through its retraction).
+    """
+
+    kernel: object = _robust.Cauchy(1.0)
+    robust_mode: str = _robust.TRIGGS
+    jacobians: str = "analytic"
+
+    # ---- manifold ----------------------------------------------------------------
+    def retract(self, x: WindowState, dx):
+        F = x.poses.shape[0]
+        dfr = dx[: FRAME_DIM * F].reshape(F, FRAME_DIM)
+        poses, sbs = jax.vmap(frame_plus)(x.poses, x.speed_bias, dfr)
+        return WindowState(poses, sbs, x.inv_depth + dx[FRAME_DIM * F :])
+
+    @staticmethod
+    def norm(x: WindowState):
+        return jnp.sqrt(jnp.sum(x.poses**2) + jnp.sum(x.speed_bias**2) + jnp.sum(x.inv_depth**2))
+
+    # ---- factor residuals (whitened) ------------------------------------------------
+    @staticmethod
+    def imu_residuals(x: WindowState, data: WindowData):
+        """``(F−1, 15)`` whitened IMU residuals (masked ones zero)."""
+
+        def one(pi, sbi, pj, sbj, pre, L):
+            return L @ _imu.residual(pi, sbi, pj, sbj, pre, data.gravity)
+
+        r = jax.vmap(one)(x.poses[:-1], x.speed_bias[:-1], x.poses[1:], x.speed_bias[1:], data.imu_pre,
+                          data.imu_sqrt_info)
+        return jnp.where(data.imu_mask[:, None], r, 0.0)
+
+    @staticmethod
+    def _visual_inputs(x: WindowState, data: WindowData):
+        M, F = data.obs_mask.shape
+        host = jnp.repeat(data.host, F)
+        target = jnp.tile(jnp.arange(F), M)
+        lm = jnp.repeat(jnp.arange(M), F)
+        active = (
+            data.obs_mask.reshape(-1) & data.lm_mask[lm] & (target != host) & data.frame_mask[target]
+            & data.frame_mask[host]
+        )
+        return host, target, lm, active
+
+    def visual_residuals(self, x: WindowState, data: WindowData):
+        """``(M·F, 2)`` whitened reprojection residuals and their active flags."""
+        host, target, lm, active = self._visual_inputs(x, data)
+        uv_j = data.obs_uv.reshape(-1, 2)
+
+        def one(h, t, m, uvj):
+            return _vision.residual_and_valid(x.poses[h], x.poses[t], data.T_bc, x.inv_depth[m], data.uv_host[m], uvj)
+
+        r, valid = jax.vmap(one)(host, target, lm, uv_j)
+        active = active & valid
+        return jnp.where(active[:, None], data.vis_sqrt_info * r, 0.0), active
+
+    @staticmethod
+    def prior_residual(x: WindowState, data: WindowData):
+        p = data.prior
+        d = jax.vmap(frame_minus)(x.poses, x.speed_bias, p.poses_lin, p.speed_bias_lin).reshape(-1)
+        return p.r + p.J @ d
+
+    # ---- cost -------------------------------------------------------------------------
+    def cost_terms(self, x: WindowState, data: WindowData):
+        """``(prior, imu, visual)`` parts of ``F(x) = ½ Σ ρ(s)``."""
+        r_imu = self.imu_residuals(x, data)
+        r_vis, active = self.visual_residuals(x, data)
+        rho = jax.vmap(lambda f: self.kernel(jnp.dot(f, f))[0])(r_vis)
+        r_p = self.prior_residual(x, data)
+        return 0.5 * jnp.dot(r_p, r_p), 0.5 * jnp.sum(r_imu**2), 0.5 * jnp.sum(jnp.where(active, rho, 0.0))
+
+    def cost(self, x: WindowState, data: WindowData):
+        a, b, c = self.cost_terms(x, data)
+        return a + b + c
+
+    # ---- Jacobians --------------------------------------------------------------------
+    def _imu_jacobians(self, x, data):
+        """Whitened ``(F−1, 15, 30)`` Jacobians w.r.t. ``[δx_k, δx_{k+1}]``."""
+
+        def analytic(pi, sbi, pj, sbj, pre):
+            Ji, Jsi, Jj, Jsj = _imu.jacobians(pi, sbi, pj, sbj, pre, data.gravity)
+            return jnp.concatenate([Ji, Jsi, Jj, Jsj], axis=1)
+
+        def autodiff(pi, sbi, pj, sbj, pre):
+            def r(d):
+                a, sa = frame_plus(pi, sbi, d[:15])
+                b, sb_ = frame_plus(pj, sbj, d[15:])
+                return _imu.residual(a, sa, b, sb_, pre, data.gravity)
+
+            return jax.jacfwd(r)(jnp.zeros(30))
+
+        f = analytic if self.jacobians == "analytic" else autodiff
+        J = jax.vmap(f)(x.poses[:-1], x.speed_bias[:-1], x.poses[1:], x.speed_bias[1:], data.imu_pre)
+        J = jnp.einsum("kij,kjn->kin", data.imu_sqrt_info, J)
+        return jnp.where(data.imu_mask[:, None, None], J, 0.0)
+
+    def _visual_jacobians(self, x, data, host, target, lm):
+        """Whitened ``(M·F, 2, 13)`` Jacobians w.r.t. ``[δpose_host, δpose_target, δλ]``."""
+        uv_j = data.obs_uv.reshape(-1, 2)
+
+        def analytic(h, t, m, uvj):
+            Ji, Jj, _, Jl = _vision.jacobians(x.poses[h], x.poses[t], data.T_bc, x.inv_depth[m], data.uv_host[m], uvj)
+            return jnp.concatenate([Ji, Jj, Jl], axis=1)
+
+        def autodiff(h, t, m, uvj):
+            def r(d):
+                return _vision.residual(_pose.plus(x.poses[h], d[:6]), _pose.plus(x.poses[t], d[6:12]), data.T_bc,
+                                        x.inv_depth[m] + d[12], data.uv_host[m], uvj)
+
+            return jax.jacfwd(r)(jnp.zeros(13))
+
+        f = analytic if self.jacobians == "analytic" else autodiff
+        return data.vis_sqrt_info * jax.vmap(f)(host, target, lm, uv_j)
+
+    # ---- assembly -----------------------------------------------------------------------
+    def linearize(self, x: WindowState, data: WindowData):
+        F, M = x.poses.shape[0], x.inv_depth.shape[0]
+        n_p = FRAME_DIM * F
+        H_pp = jnp.zeros((n_p, n_p))
+        H_pl = jnp.zeros((n_p, M))
+        h_ll = jnp.zeros(M)
+        b_p = jnp.zeros(n_p)
+        b_l = jnp.zeros(M)
+
+        # IMU: slots k, k+1 occupy the contiguous indices 15k … 15k+29
+        r_imu = self.imu_residuals(x, data)
+        J_imu = self._imu_jacobians(x, data)
+        idx = FRAME_DIM * jnp.arange(F - 1)[:, None] + jnp.arange(2 * FRAME_DIM)[None, :]
+        H_pp = H_pp.at[idx[:, :, None], idx[:, None, :]].add(jnp.einsum("kri,krj->kij", J_imu, J_imu))
+        b_p = b_p.at[idx].add(-jnp.einsum("kri,kr->ki", J_imu, r_imu))
+
+        # visual: robust-weighted, scattered into the pose, cross and landmark blocks
+        host, target, lm, _ = self._visual_inputs(x, data)
+        r_vis, active = self.visual_residuals(x, data)
+        J_vis = self._visual_jacobians(x, data, host, target, lm)
+        J_vis = jnp.where(active[:, None, None], J_vis, 0.0)
+        rho, Jt, rf = jax.vmap(lambda f, J: _robust.weigh(self.kernel, f, J, self.robust_mode))(r_vis, J_vis)
+        six = jnp.arange(6)
+        pidx = jnp.concatenate([FRAME_DIM * host[:, None] + six, FRAME_DIM * target[:, None] + six], axis=1)  # (K,12)
+        Jp, Jl = Jt[:, :, :12], Jt[:, :, 12]
+        H_pp = H_pp.at[pidx[:, :, None], pidx[:, None, :]].add(jnp.einsum("kri,krj->kij", Jp, Jp))
+        H_pl = H_pl.at[pidx, lm[:, None]].add(jnp.einsum("kri,kr->ki", Jp, Jl))
+        h_ll = h_ll.at[lm].add(jnp.einsum("kr,kr->k", Jl, Jl))
+        b_p = b_p.at[pidx].add(-jnp.einsum("kri,kr->ki", J_vis[:, :, :12], rf))
+        b_l = b_l.at[lm].add(-jnp.einsum("kr,kr->k", J_vis[:, :, 12], rf))
+
+        # prior
+        r_pr = self.prior_residual(x, data)
+        J_pr = jax.jacfwd(lambda d: self.prior_residual(self.retract(x, jnp.concatenate([d, jnp.zeros(M)])), data))(
+            jnp.zeros(n_p))
+        H_pp = H_pp + J_pr.T @ J_pr
+        b_p = b_p - J_pr.T @ r_pr
+
+        # empty frame slots and landmarks without measurements: identity, zero gradient
+        empty_frame = jnp.repeat(~data.frame_mask, FRAME_DIM)
+        H_pp = H_pp + jnp.diag(jnp.where(empty_frame, 1.0, 0.0))
+        h_ll = jnp.where(h_ll > 0, h_ll, 1.0)
+        cost = 0.5 * (jnp.dot(r_pr, r_pr) + jnp.sum(r_imu**2) + jnp.sum(jnp.where(active, rho, 0.0)))
+        return SchurSystem(H_pp, H_pl, h_ll, jnp.concatenate([b_p, b_l])), cost

@@ -1,0 +1,445 @@
+"""The sliding-window VIO estimator: solve, marginalize, slide (VINS-Mono style).
+
+Per camera frame (``SlidingWindowEstimator.add_frame``):
+
+1. preintegrate the IMU samples since the previous frame at the current bias
+   estimate and predict the new state with them (seed eq. 32);
+2. store the frame's observations; landmarks seen for the first time get a slot
+   hosted in this frame, and are initialized by linear triangulation from every
+   window frame that sees them once the rays have enough parallax;
+3. solve the window (prior + IMU + visual, one jitted LM run, fixed capacity);
+4. when the window is full, marginalize the oldest frame: its IMU factor and the
+   visual factors of the landmarks it hosts are folded, with the old prior, into a
+   new prior by the Schur complement (:func:`marginalize_oldest`); the landmarks it
+   hosted are handed to the next frame that sees them, their depth transferred
+   (as VINS-Mono does); the arrays shift by one slot.
+
+Everything that changes shape (landmark bookkeeping, IMU buffers) lives in numpy
+on the Python side; what runs every frame (the solve, the marginalization) is
+compiled once for the window's capacity.
+
+Assumption of this version: the first frame is initialized from a known state
+(ground truth in the simulator); a gauge prior fixes its position and yaw, the four
+directions a visual-inertial window cannot observe, and a weak prior its biases.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import imu as _imu
+from . import pose as _pose
+from . import robust as _robust
+from . import so3
+from .problem import FRAME_DIM, Prior, WindowData, WindowProblem, WindowState
+from .solver import Status, Tolerances
+from .solver import lm as _lm
+from .solver.damping import get as _strategy
+
+
+@dataclasses.dataclass(frozen=True)
+class WindowConfig:
+    """Capacity and tuning of the estimator (VINS-Mono defaults where it has them)."""
+
+    window_size: int = 10  # N: the window holds N + 1 frames
+    max_landmarks: int = 200  # M
+    max_iterations: int = 10  # LM iterations per window solve
+    vis_sqrt_info: float = 460.0 / 1.5  # focal / 1.5 px, as VINS-Mono
+    kernel: object = _robust.Cauchy(1.0)
+    jacobians: str = "analytic"
+    min_parallax: float = 10.0 / 460.0  # [rad] between the extreme rays before a landmark is triangulated
+    min_views: int = 3  # observations needed to triangulate
+    max_reprojection: float = 3.0 / 460.0  # triangulation / outlier gate on the normalized plane (3 px)
+    min_depth: float = 0.1
+    max_depth: float = 200.0
+    prior_position_sigma: float = 1e-3  # gauge prior on the first frame [m]
+    prior_yaw_sigma: float = 1e-3  # [rad]
+    prior_acc_bias_sigma: float = 0.1  # weak prior on the first biases [m/s²]
+    prior_gyro_bias_sigma: float = 0.01  # [rad/s]
+    bias_repropagate_acc: float = 0.1  # re-integrate a segment when b_a moved more than this [m/s²]
+    bias_repropagate_gyro: float = 0.01  # ... or b_g more than this [rad/s]
+    marginalization_eps: float = 1e-8
+
+    @property
+    def frames(self) -> int:
+        return self.window_size + 1
+
+
+# ----------------------------------------------------------------------------- jitted kernels
+
+
+def window_tolerances(gtol=1e-10, xtol=1e-10, ftol=1e-10, tau=1e-4) -> Tolerances:
+    """Stopping tests of the window solve (see :class:`jaxvio.solver.Tolerances`)."""
+    return Tolerances(*(jnp.asarray(v, jnp.float64) for v in (gtol, xtol, ftol, 0.0, tau, 1.0, 1e16)))
+
+
+@partial(jax.jit, static_argnames=("problem", "max_iterations"))
+def solve_window(problem: WindowProblem, x: WindowState, data: WindowData, max_iterations: int = 10,
+                 tol: Tolerances | None = None):
+    """One LM solve of the window (the solver's loop, Nielsen damping)."""
+    tol = window_tolerances() if tol is None else tol
+    return _lm.solve(problem, x, data, tol, strategy=_strategy("nielsen"), max_iterations=max_iterations)
+
+
+def _sqrt_form(H, b, eps):
+    """``J₀, r₀`` with ``J₀ᵀJ₀ = H`` and ``J₀ᵀ r₀ = −b`` (eigen-decomposition, as VINS-Mono)."""
+    H = 0.5 * (H + H.T)
+    e, V = jnp.linalg.eigh(H)
+    keep = e > eps * jnp.maximum(1.0, jnp.max(e))
+    s = jnp.where(keep, jnp.sqrt(jnp.where(keep, e, 1.0)), 0.0)
+    s_inv = jnp.where(keep, 1.0 / jnp.where(keep, s, 1.0), 0.0)
+    return s[:, None] * V.T, -s_inv * (V.T @ b)
+
+
+def _pinv_psd(A, eps):
+    A = 0.5 * (A + A.T)
+    e, V = jnp.linalg.eigh(A)
+    keep = e > eps * jnp.maximum(1.0, jnp.max(e))
+    return (V * jnp.where(keep, 1.0 / jnp.where(keep, e, 1.0), 0.0)) @ V.T
+
+
+@partial(jax.jit, static_argnames=("problem",))
+def marginalize_oldest(problem: WindowProblem, x: WindowState, data: WindowData, eps: float = 1e-8) -> Prior:
+    """Fold frame 0, its IMU factor and the visual factors of the landmarks it hosts
+    (and the old prior) into a prior on frames 1…F−1, shifted to slots 0…F−2.
+
+    ``H`` and ``b`` of those factors are formed at the current estimate; the landmarks
+    are eliminated first (Schur complement on their 1×1 blocks), then frame 0
+    (``H* = H_rr − H_r0 H_00⁺ H_0r``, ``b* = b_r − H_r0 H_00⁺ b_0``); the result is
+    stored as ``J₀, r₀`` (:func:`_sqrt_form`).
+    """
+    F = x.poses.shape[0]
+    involved = data.host == 0
+    sub = dataclasses.replace(
+        data,
+        imu_mask=data.imu_mask & (jnp.arange(F - 1) == 0),
+        obs_mask=data.obs_mask & involved[:, None],
+        lm_mask=data.lm_mask & involved,
+    )
+    sys, _ = problem.linearize(x, sub)
+    S, g, _ = sys.reduced(jnp.zeros(sys.b.shape[0]))
+    m = FRAME_DIM
+    Amm_inv = _pinv_psd(S[:m, :m], eps)
+    H = S[m:, m:] - S[m:, :m] @ Amm_inv @ S[:m, m:]
+    b = g[m:] - S[m:, :m] @ (Amm_inv @ g[:m])
+    n = FRAME_DIM * F
+    Hp = jnp.zeros((n, n)).at[: n - m, : n - m].set(H)
+    bp = jnp.zeros(n).at[: n - m].set(b)
+    J0, r0 = _sqrt_form(Hp, bp, eps)
+    poses_lin = jnp.concatenate([x.poses[1:], _pose.identity()[None]], axis=0)
+    sb_lin = jnp.concatenate([x.speed_bias[1:], jnp.zeros((1, 9))], axis=0)
+    return Prior(J0, r0, poses_lin, sb_lin)
+
+
+_sqrt_information = jax.jit(_imu.sqrt_information)
+
+
+@partial(jax.jit, static_argnames=("problem",))
+def _visual_errors(problem: WindowProblem, x: WindowState, data: WindowData):
+    """Unwhitened reprojection error norms (normalized plane) and active flags, (M·F,)."""
+    r, act = problem.visual_residuals(x, data)
+    return jnp.linalg.norm(r, axis=1) / data.vis_sqrt_info, act
+
+
+# ----------------------------------------------------------------------------- helpers
+# Host-side bookkeeping (triangulation, re-hosting) uses plain numpy: it runs per
+# landmark, where dispatching small JAX ops one by one would dominate the frame time.
+
+
+def _np_rot(q):
+    w, x, y, z = q
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+def _np_camera(T_wb, T_bc):
+    """``(R_wc, p_wc)`` of ``T_wb · T_bc``."""
+    R_wb = _np_rot(T_wb[3:])
+    return R_wb @ _np_rot(T_bc[3:]), R_wb @ T_bc[:3] + T_wb[:3]
+
+
+def triangulate(cameras, uvs):
+    """Linear (DLT) triangulation of one point from normalized observations.
+
+    Each view ``(R_wc, p_wc)`` with ``uv = [u, v]`` adds the rows ``u P₃ − P₁``,
+    ``v P₃ − P₂`` of its projection matrix ``P = [R_wcᵀ | −R_wcᵀ p_wc]``; the point
+    is the null vector of the stacked rows.  Returns the world point (3,).
+    """
+    rows = []
+    for (R, p), uv in zip(cameras, uvs):
+        P = np.concatenate([R.T, (-R.T @ p)[:, None]], axis=1)
+        rows.append(uv[0] * P[2] - P[0])
+        rows.append(uv[1] * P[2] - P[1])
+    _, _, Vt = np.linalg.svd(np.asarray(rows))
+    X = Vt[-1]
+    return X[:3] / X[3]
+
+
+@dataclasses.dataclass
+class FrameEstimate:
+    t: float
+    pose: np.ndarray
+    speed_bias: np.ndarray
+
+
+class SlidingWindowEstimator:
+    """Sliding-window VIO over a stream of camera frames with IMU in between.
+
+    Usage::
+
+        est = SlidingWindowEstimator(noise, T_bc, config)
+        est.initialize(t0, pose0, speed_bias0)
+        for each frame: est.add_frame(t, (t_imu, acc, gyr), landmark_ids, uv)
+        est.online        # newest-frame estimate after each solve
+        est.final         # each frame's estimate when it left the window
+
+    ``noise`` is a :class:`jaxvio.imu.ImuNoise`; ``T_bc`` the camera-in-body pose.
+    """
+
+    def __init__(self, noise, T_bc, config: WindowConfig = WindowConfig(), gravity=None):
+        self.cfg = config
+        self.noise = noise
+        self.T_bc = np.asarray(T_bc, dtype=np.float64)
+        self.gravity = np.asarray(_imu.G_W if gravity is None else gravity, dtype=np.float64)
+        self.problem = WindowProblem(kernel=config.kernel, jacobians=config.jacobians)
+        F, M = config.frames, config.max_landmarks
+        self.F, self.M = F, M
+        self.poses = np.tile(np.asarray(_pose.identity()), (F, 1))
+        self.sbs = np.zeros((F, 9))
+        self.inv_depth = np.ones(M)
+        self.times = np.full(F, np.nan)
+        self.n = 0  # filled frame slots
+        self.segments = [None] * (F - 1)  # raw (t, acc, gyr) between slot k and k+1
+        self.pres = [None] * (F - 1)
+        self.sqrt_infos = [None] * (F - 1)  # whitening of each IMU factor, computed once per preintegration
+        self.lm_id = np.full(M, -1, dtype=np.int64)
+        self.lm_active = np.zeros(M, bool)
+        self.host = np.zeros(M, dtype=np.int32)
+        self.obs_uv = np.zeros((M, F, 2))
+        self.obs_mask = np.zeros((M, F), bool)
+        self.slot_of = {}
+        self.prior = Prior(np.zeros((FRAME_DIM * F, FRAME_DIM * F)), np.zeros(FRAME_DIM * F),
+                           self.poses.copy(), self.sbs.copy())
+        self.online: list[FrameEstimate] = []
+        self.final: list[FrameEstimate] = []
+        self.solve_status: list[int] = []
+        self.solve_iterations: list[int] = []
+        self.cost_history: list[tuple[float, float]] = []
+        self.n_outliers_removed = 0
+        self._dummy_pre = _imu.preintegrate(np.array([0.0, 0.005]), np.tile([0.0, 0.0, 9.81], (2, 1)),
+                                            np.zeros((2, 3)), np.zeros(3), np.zeros(3), noise, keep_samples=False)
+
+    # ---- setup -----------------------------------------------------------------------
+    def initialize(self, t0, pose0, speed_bias0):
+        pose0 = np.asarray(pose0, np.float64)
+        sb0 = np.asarray(speed_bias0, np.float64)
+        if pose0.shape != (7,) or sb0.shape != (9,):
+            raise ValueError(f"initialize: pose0 must be (7,) and speed_bias0 (9,), got {pose0.shape}, {sb0.shape}")
+        if not (np.all(np.isfinite(pose0)) and np.all(np.isfinite(sb0))):
+            raise ValueError("initialize: pose0 and speed_bias0 must be finite")
+        self.poses[0], self.sbs[0], self.times[0], self.n = pose0, sb0, float(t0), 1
+        # gauge prior: position (3), yaw (1), biases (6) of frame 0
+        c = self.cfg
+        J = np.zeros((FRAME_DIM * self.F, FRAME_DIM * self.F))
+        J[0:3, 0:3] = np.eye(3) / c.prior_position_sigma
+        R0 = np.asarray(so3.to_matrix(pose0[3:]))
+        J[3, 3:6] = R0[2] / c.prior_yaw_sigma  # δyaw ≈ e_zᵀ R δθ
+        J[4:7, 9:12] = np.eye(3) / c.prior_acc_bias_sigma
+        J[7:10, 12:15] = np.eye(3) / c.prior_gyro_bias_sigma
+        self.prior = Prior(J, np.zeros(FRAME_DIM * self.F), self.poses.copy(), self.sbs.copy())
+        self.online.append(FrameEstimate(float(t0), pose0.copy(), sb0.copy()))
+
+    # ---- per frame -------------------------------------------------------------------
+    def add_frame(self, t, imu_samples, landmark_ids, uv):
+        """Process one camera frame: IMU segment since the last frame, its observations."""
+        if self.n == 0:
+            raise RuntimeError("call initialize() before add_frame()")
+        t_imu, acc, gyr = (np.asarray(a, np.float64) for a in imu_samples)
+        landmark_ids = np.asarray(landmark_ids, dtype=np.int64)
+        uv = np.asarray(uv, np.float64)
+        if uv.shape != (landmark_ids.shape[0], 2):
+            raise ValueError(f"add_frame: uv must be (n, 2) for n landmark ids, got {uv.shape} for {landmark_ids.shape}")
+        if not np.all(np.isfinite(uv)):
+            raise ValueError("add_frame: uv contains non-finite observations")
+        if not t > self.times[self.n - 1]:
+            raise ValueError(f"add_frame: frame time {t} is not after the previous frame {self.times[self.n - 1]}")
+        k = self.n  # new slot
+        last = k - 1
+        pre = _imu.preintegrate(t_imu, acc, gyr, self.sbs[last, 3:6], self.sbs[last, 6:9], self.noise)
+        pose_new, sb_new = _imu.predict(self.poses[last], self.sbs[last], pre, self.gravity)
+        self.poses[k], self.sbs[k], self.times[k] = np.asarray(pose_new), np.asarray(sb_new), float(t)
+        self.segments[last] = (t_imu, acc, gyr)
+        self._set_pre(last, pre)
+        self.n += 1
+        self._add_observations(k, landmark_ids, uv)
+        self._triangulate_new()
+        self._repropagate_moved_biases()
+        self._solve()
+        self.online.append(FrameEstimate(float(t), self.poses[k].copy(), self.sbs[k].copy()))
+        if self.n == self.F:
+            self._marginalize_and_slide()
+
+    def _add_observations(self, k, ids, uv):
+        for lid, u in zip(ids, uv):
+            s = self.slot_of.get(int(lid))
+            if s is None:
+                free = np.flatnonzero(self.lm_id < 0)
+                if free.size == 0:
+                    continue  # window full of landmarks: ignore new ones
+                s = int(free[0])
+                self.slot_of[int(lid)] = s
+                self.lm_id[s], self.lm_active[s], self.host[s] = lid, False, k
+                self.obs_mask[s] = False
+            self.obs_uv[s, k] = u
+            self.obs_mask[s, k] = True
+
+    def _camera_poses(self):
+        """``(R_wc, p_wc)`` of every slot."""
+        return [_np_camera(self.poses[j], self.T_bc) for j in range(self.F)]
+
+    def _triangulate_new(self):
+        T_wc = None
+        for s in np.flatnonzero((self.lm_id >= 0) & ~self.lm_active):
+            frames = np.flatnonzero(self.obs_mask[s, : self.n])
+            if frames.size < 2:
+                continue
+            rays = np.concatenate([self.obs_uv[s, frames], np.ones((frames.size, 1))], axis=1)
+            if T_wc is None:
+                T_wc = self._camera_poses()
+            # parallax between the first and last ray, rotated into a common frame
+            a, b = T_wc[frames[0]][0] @ rays[0], T_wc[frames[-1]][0] @ rays[-1]
+            ang = np.arccos(np.clip(a @ b / np.linalg.norm(a) / np.linalg.norm(b), -1, 1))
+            if ang < self.cfg.min_parallax:
+                continue
+            if frames.size < self.cfg.min_views:
+                continue
+            X = triangulate([T_wc[j] for j in frames], self.obs_uv[s, frames])
+            h = int(frames[0])
+            # the point must lie in front of every camera and reproject within the gate
+            Xcs = np.array([T_wc[j][0].T @ (X - T_wc[j][1]) for j in frames])
+            if not (np.all(np.isfinite(Xcs)) and np.all(Xcs[:, 2] > self.cfg.min_depth)
+                    and Xcs[0, 2] < self.cfg.max_depth):
+                continue
+            err = np.linalg.norm(Xcs[:, :2] / Xcs[:, 2:3] - self.obs_uv[s, frames], axis=1)
+            if err.max() > self.cfg.max_reprojection:
+                continue
+            Xc = Xcs[0]
+            self.host[s] = h
+            self.inv_depth[s] = 1.0 / Xc[2]
+            self.lm_active[s] = True
+
+    def _repropagate_moved_biases(self):
+        c = self.cfg
+        for k in range(self.n - 1):
+            pre = self.pres[k]
+            dba = np.max(np.abs(self.sbs[k, 3:6] - np.asarray(pre.b_a)))
+            dbg = np.max(np.abs(self.sbs[k, 6:9] - np.asarray(pre.b_g)))
+            if dba > c.bias_repropagate_acc or dbg > c.bias_repropagate_gyro:
+                t, acc, gyr = self.segments[k]
+                self._set_pre(k, _imu.preintegrate(t, acc, gyr, self.sbs[k, 3:6], self.sbs[k, 6:9], self.noise))
+
+    def _set_pre(self, k, pre):
+        self.pres[k] = dataclasses.replace(pre, samples=None)
+        self.sqrt_infos[k] = np.asarray(_sqrt_information(pre.covariance))
+
+    def window_data(self) -> WindowData:
+        F = self.F
+        pres = [p if p is not None else self._dummy_pre for p in self.pres]
+        stacked = jax.tree_util.tree_map(lambda *a: np.stack([np.asarray(v) for v in a]), *pres)
+        L = np.stack([L if L is not None else np.eye(FRAME_DIM) for L in self.sqrt_infos])
+        return WindowData(
+            frame_mask=jnp.asarray(np.arange(F) < self.n),
+            imu_pre=stacked,
+            imu_sqrt_info=L,
+            imu_mask=jnp.asarray(np.arange(F - 1) < self.n - 1),
+            host=jnp.asarray(self.host),
+            uv_host=jnp.asarray(self.obs_uv[np.arange(self.M), self.host]),
+            lm_mask=jnp.asarray(self.lm_active),
+            obs_uv=jnp.asarray(self.obs_uv),
+            obs_mask=jnp.asarray(self.obs_mask),
+            T_bc=jnp.asarray(self.T_bc),
+            gravity=jnp.asarray(self.gravity),
+            vis_sqrt_info=jnp.asarray(self.cfg.vis_sqrt_info),
+            prior=Prior(*(jnp.asarray(a) for a in (self.prior.J, self.prior.r, self.prior.poses_lin,
+                                                   self.prior.speed_bias_lin))),
+        )
+
+    def state(self) -> WindowState:
+        return WindowState(jnp.asarray(self.poses), jnp.asarray(self.sbs), jnp.asarray(self.inv_depth))
+
+    def _solve(self):
+        data = self.window_data()
+        x0 = self.state()
+        res = solve_window(self.problem, x0, data, max_iterations=self.cfg.max_iterations)
+        status = int(res.status)
+        self.solve_status.append(status)
+        self.solve_iterations.append(int(res.iterations))
+        self.cost_history.append((float(res.initial_cost), float(res.cost)))
+        x = res.x
+        finite = all(np.all(np.isfinite(np.asarray(a))) for a in (x.poses, x.speed_bias, x.inv_depth))
+        if not finite or status == Status.NON_FINITE:
+            return  # keep the previous state: a failed solve never corrupts the window
+        self.poses = np.array(x.poses)
+        self.sbs = np.array(x.speed_bias)
+        self.inv_depth = np.array(x.inv_depth)
+        # drop landmarks that ended behind the camera, implausibly close, or whose mean
+        # reprojection error is above the gate (VINS-Mono's outlier rejection)
+        bad = self.lm_active & ((self.inv_depth < 1.0 / self.cfg.max_depth) | (self.inv_depth > 1.0 / self.cfg.min_depth))
+        r, act = _visual_errors(self.problem, x, data)
+        r, act = np.asarray(r).reshape(self.M, self.F), np.asarray(act).reshape(self.M, self.F)
+        n_obs = act.sum(axis=1)
+        mean_err = np.where(n_obs > 0, (r * act).sum(axis=1) / np.maximum(n_obs, 1), 0.0)
+        bad |= self.lm_active & (mean_err > self.cfg.max_reprojection)
+        self.n_outliers_removed += int(bad.sum())
+        for s in np.flatnonzero(bad):
+            self._free(s)
+
+    def _free(self, s):
+        self.slot_of.pop(int(self.lm_id[s]), None)
+        self.lm_id[s], self.lm_active[s] = -1, False
+        self.obs_mask[s] = False
+
+    def _marginalize_and_slide(self):
+        data = self.window_data()
+        self.prior = marginalize_oldest(self.problem, self.state(), data, self.cfg.marginalization_eps)
+        self.prior = Prior(*(np.asarray(a) for a in (self.prior.J, self.prior.r, self.prior.poses_lin,
+                                                     self.prior.speed_bias_lin)))
+        self.final.append(FrameEstimate(float(self.times[0]), self.poses[0].copy(), self.sbs[0].copy()))
+        # re-host landmarks hosted in slot 0 to the next frame that sees them
+        T_wc = self._camera_poses()
+        for s in np.flatnonzero(self.lm_id >= 0):
+            if self.host[s] != 0:
+                continue
+            later = np.flatnonzero(self.obs_mask[s, 1: self.n]) + 1
+            if later.size == 0:
+                self._free(s)
+                continue
+            if self.lm_active[s]:
+                R0, p0 = T_wc[0]
+                R1, p1 = T_wc[later[0]]
+                X_w = R0 @ (np.append(self.obs_uv[s, 0], 1.0) / self.inv_depth[s]) + p0
+                Xc = R1.T @ (X_w - p1)
+                if not (self.cfg.min_depth < Xc[2] < self.cfg.max_depth):
+                    self._free(s)
+                    continue
+                self.inv_depth[s] = 1.0 / Xc[2]
+            self.host[s] = later[0]
+        # slide every per-frame array by one slot
+        self.poses = np.concatenate([self.poses[1:], np.asarray(_pose.identity())[None]])
+        self.sbs = np.concatenate([self.sbs[1:], np.zeros((1, 9))])
+        self.times = np.append(self.times[1:], np.nan)
+        self.segments = self.segments[1:] + [None]
+        self.pres = self.pres[1:] + [None]
+        self.sqrt_infos = self.sqrt_infos[1:] + [None]
+        self.obs_uv = np.concatenate([self.obs_uv[:, 1:], np.zeros((self.M, 1, 2))], axis=1)
+        self.obs_mask = np.concatenate([self.obs_mask[:, 1:], np.zeros((self.M, 1), bool)], axis=1)
+        self.host = np.where(self.lm_id >= 0, self.host - 1, 0).astype(np.int32)
+        self.n -= 1
