@@ -118,8 +118,21 @@ class Stats:
         )
 
 
+class _Shortcuts:
+    """Translation (m) and rotation (deg) statistics as attributes: ``.rmse``, ``.rot_max``, …"""
+
+    rmse = property(lambda self: self.trans.rmse)
+    mean = property(lambda self: self.trans.mean)
+    median = property(lambda self: self.trans.median)
+    max = property(lambda self: self.trans.max)
+    rot_rmse = property(lambda self: self.rot.rmse)
+    rot_mean = property(lambda self: self.rot.mean)
+    rot_median = property(lambda self: self.rot.median)
+    rot_max = property(lambda self: self.rot.max)
+
+
 @dataclass(frozen=True)
-class AteResult:
+class AteResult(_Shortcuts):
     """Absolute trajectory error after alignment.
 
     ``trans`` holds the translation-error statistics (m), ``rot`` the rotation-error
@@ -138,15 +151,6 @@ class AteResult:
     align: str = "se3"
     aligned: np.ndarray = field(default=None, repr=False)  # estimate after alignment (N, 7)
 
-    rmse = property(lambda self: self.trans.rmse)
-    mean = property(lambda self: self.trans.mean)
-    median = property(lambda self: self.trans.median)
-    max = property(lambda self: self.trans.max)
-    rot_rmse = property(lambda self: self.rot.rmse)
-    rot_mean = property(lambda self: self.rot.mean)
-    rot_median = property(lambda self: self.rot.median)
-    rot_max = property(lambda self: self.rot.max)
-
     def summary(self) -> str:
         return (
             f"ATE (align={self.align}, s={self.s:.6g})\n"
@@ -156,7 +160,7 @@ class AteResult:
 
 
 @dataclass(frozen=True)
-class RpeResult:
+class RpeResult(_Shortcuts):
     """Relative pose error over pose pairs ``pairs`` (M, 2).
 
     ``trans`` (m) and ``rot`` (deg) are statistics of the per-pair errors;
@@ -173,15 +177,6 @@ class RpeResult:
     delta: float = 1
     unit: str = "frames"
     s: float = 1.0
-
-    rmse = property(lambda self: self.trans.rmse)
-    mean = property(lambda self: self.trans.mean)
-    median = property(lambda self: self.trans.median)
-    max = property(lambda self: self.trans.max)
-    rot_rmse = property(lambda self: self.rot.rmse)
-    rot_mean = property(lambda self: self.rot.mean)
-    rot_median = property(lambda self: self.rot.median)
-    rot_max = property(lambda self: self.rot.max)
 
     def summary(self) -> str:
         out = (

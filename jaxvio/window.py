@@ -59,6 +59,8 @@ class WindowConfig:
     max_depth: float = 200.0
     prior_position_sigma: float = 1e-3  # gauge prior on the first frame [m]
     prior_yaw_sigma: float = 1e-3  # [rad]
+    prior_tilt_sigma: float | None = None  # roll/pitch of the first frame [rad]; None: no prior (IMU observes them)
+    prior_velocity_sigma: float | None = None  # first-frame velocity [m/s]; None: no prior
     prior_acc_bias_sigma: float = 0.1  # weak prior on the first biases [m/s²]
     prior_gyro_bias_sigma: float = 0.01  # [rad/s]
     bias_repropagate_acc: float = 0.1  # re-integrate a segment when b_a moved more than this [m/s²]
@@ -254,6 +256,10 @@ class SlidingWindowEstimator:
         J[3, 3:6] = R0[2] / c.prior_yaw_sigma  # δyaw ≈ e_zᵀ R δθ
         J[4:7, 9:12] = np.eye(3) / c.prior_acc_bias_sigma
         J[7:10, 12:15] = np.eye(3) / c.prior_gyro_bias_sigma
+        if c.prior_tilt_sigma is not None:  # the two horizontal axes of R δθ
+            J[10:12, 3:6] = R0[:2] / c.prior_tilt_sigma
+        if c.prior_velocity_sigma is not None:
+            J[12:15, 6:9] = np.eye(3) / c.prior_velocity_sigma
         self.prior = Prior(J, np.zeros(FRAME_DIM * self.F), self.poses.copy(), self.sbs.copy())
         self.online.append(FrameEstimate(float(t0), pose0.copy(), sb0.copy()))
 

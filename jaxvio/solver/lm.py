@@ -16,7 +16,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from .common import Tolerances, after_step_status, all_finite, initial_status, tree_select
+from .common import Tolerances, after_step_status, all_finite, initial_status, to_result, tree_select
 from .damping import Strategy
 from .result import Result, Status, Trace
 
@@ -81,5 +81,4 @@ def solve(problem, x0, data, tol: Tolerances, *, strategy: Strategy, max_iterati
                     accepted=s["accepted"] + accept.astype(jnp.int32), g_inf=g_inf, trace=trace)
 
     s = jax.lax.while_loop(lambda s: s["status"] == Status.RUNNING, body, state)
-    return Result(x=s["x"], cost=s["cost"], initial_cost=cost, iterations=s["k"], accepted_steps=s["accepted"],
-                  linear_solves=s["solves"], grad_inf=s["g_inf"], status=s["status"], trace=s["trace"])
+    return to_result(s, cost)
