@@ -66,6 +66,7 @@ class WindowConfig:
     bias_repropagate_acc: float = 0.1  # re-integrate a segment when b_a moved more than this [m/s²]
     bias_repropagate_gyro: float = 0.01  # ... or b_g more than this [rad/s]
     marginalization_eps: float = 1e-8
+    keyframe_parallax: float | None = None  # VINS-Mono's MIN_PARALLAX (10 px / f); None: every frame is a keyframe
 
     @property
     def frames(self) -> int:
@@ -139,6 +140,16 @@ def marginalize_oldest(problem: WindowProblem, x: WindowState, data: WindowData,
 
 
 _sqrt_information = jax.jit(_imu.sqrt_information)
+
+
+@partial(jax.jit, static_argnames=("problem",))
+def _prior_normal_equations(problem: WindowProblem, x: WindowState, data: WindowData):
+    """``H = JᵀJ``, ``b = −Jᵀr`` of the prior alone, over the frame tangents."""
+    n = FRAME_DIM * x.poses.shape[0]
+    zl = jnp.zeros(x.inv_depth.shape[0])
+    J = jax.jacfwd(lambda d: problem.prior_residual(problem.retract(x, jnp.concatenate([d, zl])), data))(jnp.zeros(n))
+    r = problem.prior_residual(x, data)
+    return J.T @ J, -J.T @ r
 
 
 @partial(jax.jit, static_argnames=("problem",))
@@ -236,6 +247,7 @@ class SlidingWindowEstimator:
         self.solve_iterations: list[int] = []
         self.cost_history: list[tuple[float, float]] = []
         self.n_outliers_removed = 0
+        self.n_dropped = 0  # frames removed by MARGIN_SECOND_NEW
         self._dummy_pre = _imu.preintegrate(np.array([0.0, 0.005]), np.tile([0.0, 0.0, 9.81], (2, 1)),
                                             np.zeros((2, 3)), np.zeros(3), np.zeros(3), noise, keep_samples=False)
 
@@ -291,7 +303,81 @@ class SlidingWindowEstimator:
         self._solve()
         self.online.append(FrameEstimate(float(t), self.poses[k].copy(), self.sbs[k].copy()))
         if self.n == self.F:
-            self._marginalize_and_slide()
+            if self._second_newest_is_keyframe():
+                self._marginalize_and_slide()
+            else:
+                self._drop_second_newest()
+
+    # ---- keyframes -------------------------------------------------------------------
+    def _second_newest_is_keyframe(self) -> bool:
+        """VINS-Mono's test: the landmarks seen in both the third- and the second-newest
+        frame moved on average by at least ``keyframe_parallax`` (normalized plane)
+        between them; too few common landmarks also make it a keyframe."""
+        p = self.cfg.keyframe_parallax
+        if p is None:
+            return True
+        a, b = self.F - 3, self.F - 2
+        both = self.obs_mask[:, a] & self.obs_mask[:, b] & (self.lm_id >= 0)
+        if both.sum() < 20:
+            return True
+        parallax = np.linalg.norm(self.obs_uv[both, a] - self.obs_uv[both, b], axis=1).mean()
+        return parallax >= p
+
+    def _drop_second_newest(self):
+        """MARGIN_SECOND_NEW: slot F−2 leaves the window without a visual trace.
+
+        Its observations are discarded (VINS-Mono does the same), its two IMU segments
+        are joined and integrated again from slot F−3, the prior's information on it
+        is marginalized out (Schur complement of the prior alone), and slot F−1 moves
+        into its place.
+        """
+        F, m = self.F, FRAME_DIM
+        c = F - 2
+        # prior: H, b at the current estimate, marginalize frame c, shift F−1 → F−2
+        H, b = (np.asarray(a) for a in _prior_normal_equations(self.problem, self.state(), self.window_data()))
+        keep = np.r_[0: m * c, m * (c + 1): m * F]
+        marg = np.r_[m * c: m * (c + 1)]
+        Hmm_inv = np.asarray(_pinv_psd(jnp.asarray(H[np.ix_(marg, marg)]), self.cfg.marginalization_eps))
+        Hk = H[np.ix_(keep, keep)] - H[np.ix_(keep, marg)] @ Hmm_inv @ H[np.ix_(marg, keep)]
+        bk = b[keep] - H[np.ix_(keep, marg)] @ Hmm_inv @ b[marg]
+        n = m * F
+        Hp, bp = np.zeros((n, n)), np.zeros(n)
+        Hp[: n - m, : n - m], bp[: n - m] = Hk, bk
+        J0, r0 = _sqrt_form(jnp.asarray(Hp), jnp.asarray(bp), self.cfg.marginalization_eps)
+        order = list(range(c)) + [F - 1]
+        self.prior = Prior(np.asarray(J0), np.asarray(r0),
+                           np.concatenate([self.poses[order], np.asarray(_pose.identity())[None]]),
+                           np.concatenate([self.sbs[order], np.zeros((1, 9))]))
+        # IMU: join the segments c−1 → c and c → F−1 (the shared sample once)
+        t1, a1, g1 = self.segments[c - 1]
+        t2, a2, g2 = self.segments[c]
+        seg = (np.concatenate([t1, t2[1:]]), np.concatenate([a1, a2[1:]]), np.concatenate([g1, g2[1:]]))
+        self.segments[c - 1], self.segments[c] = seg, None
+        self._set_pre(c - 1, _imu.preintegrate(*seg, self.sbs[c - 1, 3:6], self.sbs[c - 1, 6:9], self.noise))
+        self.pres[c], self.sqrt_infos[c] = None, None
+        # landmarks hosted in the dropped frame move to the newest one, if it sees them
+        T_wc = self._camera_poses()
+        for s in np.flatnonzero((self.lm_id >= 0) & (self.host == c)):
+            if not self.obs_mask[s, F - 1]:
+                self._free(s)
+                continue
+            if self.lm_active[s]:
+                R0, p0 = T_wc[c]
+                R1, p1 = T_wc[F - 1]
+                Xc = R1.T @ (R0 @ (np.append(self.obs_uv[s, c], 1.0) / self.inv_depth[s]) + p0 - p1)
+                if not (self.cfg.min_depth < Xc[2] < self.cfg.max_depth):
+                    self._free(s)
+                    continue
+                self.inv_depth[s] = 1.0 / Xc[2]
+            self.host[s] = F - 1
+        # slot F−1 → F−2
+        self.poses[c], self.sbs[c], self.times[c] = self.poses[F - 1], self.sbs[F - 1], self.times[F - 1]
+        self.poses[F - 1], self.sbs[F - 1], self.times[F - 1] = np.asarray(_pose.identity()), 0.0, np.nan
+        self.obs_uv[:, c], self.obs_mask[:, c] = self.obs_uv[:, F - 1], self.obs_mask[:, F - 1]
+        self.obs_uv[:, F - 1], self.obs_mask[:, F - 1] = 0.0, False
+        self.host = np.where(self.host == F - 1, c, self.host).astype(np.int32)
+        self.n -= 1
+        self.n_dropped += 1
 
     def _add_observations(self, k, ids, uv):
         for lid, u in zip(ids, uv):

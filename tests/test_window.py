@@ -228,3 +228,23 @@ def test_bad_frame_input_is_rejected(seq):
         est.add_frame(t_last, seg, ids, uv)
     poses_before = est.poses.copy()
     assert np.all(est.poses == poses_before)  # rejected frames leave the window untouched
+
+
+def test_margin_second_new_drops_non_keyframes(seq):
+    # a parallax threshold no 30 Hz frame reaches: every full window drops its second-newest frame
+    cfg = dataclasses.replace(CFG, keyframe_parallax=1.0)
+    est = SlidingWindowEstimator(seq.imu_noise_model(), seq.T_bc, cfg, gravity=seq.gravity)
+    gt = np.asarray(seq.body_poses)
+    est.initialize(seq.t_cam[0], gt[0], seq.speed_bias(0))
+    last = CFG.frames + 4
+    for j in range(1, last):
+        est.add_frame(seq.t_cam[j], seq.imu_segment(seq.t_cam[j - 1], seq.t_cam[j]), *seq.frame(j))
+    assert est.n_dropped == last - CFG.frames + 1  # frames 6 … last−1 each filled the window
+    assert est.n == CFG.frames - 1
+    # the oldest frames stay, the joined IMU segment spans the dropped frames
+    np.testing.assert_allclose(est.times[: CFG.frames - 3], seq.t_cam[: CFG.frames - 3])
+    c = est.n - 2
+    np.testing.assert_allclose(float(est.pres[c].dt), est.times[c + 1] - est.times[c], rtol=1e-12)
+    assert np.all(np.isfinite(est.poses)) and np.all(np.isfinite(est.prior.J))
+    err = np.linalg.norm(est.online[-1].pose[:3] - gt[last - 1, :3])
+    assert err < 0.1, err
