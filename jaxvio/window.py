@@ -126,6 +126,11 @@ def marginalize_oldest(problem: WindowProblem, x: WindowState, data: WindowData,
     )
     sys, _ = problem.linearize(x, sub)
     S, g, _ = sys.reduced(jnp.zeros(sys.b.shape[0]))
+    # empty slots carry an identity block in `linearize` (to keep the solve regular);
+    # it is no information and must not enter the prior
+    live = jnp.repeat(data.frame_mask, FRAME_DIM)
+    S = jnp.where(live[:, None] & live[None, :], S, 0.0)
+    g = jnp.where(live, g, 0.0)
     m = FRAME_DIM
     Amm_inv = _pinv_psd(S[:m, :m], eps)
     H = S[m:, m:] - S[m:, :m] @ Amm_inv @ S[:m, m:]

@@ -181,7 +181,10 @@ def test_marginalization_prior_is_the_schur_complement(seq):
     sub = dataclasses.replace(d, imu_mask=d.imu_mask & (jnp.arange(est.F - 1) == 0),
                               obs_mask=d.obs_mask & involved[:, None], lm_mask=d.lm_mask & involved)
     sys_, _ = est.problem.linearize(x, sub)
-    H, b = np.asarray(sys_.dense()), np.asarray(sys_.b)
+    H, b = np.array(sys_.dense()), np.array(sys_.b)
+    # the window is one frame short of full: its empty slot carries no information
+    empty = np.concatenate([np.repeat(np.arange(est.F) >= est.n, FRAME_DIM), np.zeros(est.M, bool)])
+    H[empty, :], H[:, empty], b[empty] = 0.0, 0.0, 0.0
     keep = np.concatenate([np.zeros(FRAME_DIM, bool), np.ones(FRAME_DIM * (est.F - 1), bool), np.zeros(est.M, bool)])
     marg = ~keep
     Hm = H[np.ix_(keep, keep)] - H[np.ix_(keep, marg)] @ np.linalg.pinv(H[np.ix_(marg, marg)], rcond=1e-12) @ H[np.ix_(marg, keep)]
@@ -190,8 +193,10 @@ def test_marginalization_prior_is_the_schur_complement(seq):
     n = FRAME_DIM * (est.F - 1)
     np.testing.assert_allclose((J0.T @ J0)[:n, :n], Hm, atol=1e-6 * np.abs(Hm).max())
     np.testing.assert_allclose(-(J0.T @ r0)[:n], bm, atol=1e-6 * np.abs(bm).max() + 1e-9)
-    # the new slot carries no prior information
+    # the new slot, and the slot that was empty, carry no prior information
     assert np.all(J0[:, n:] == 0)
+    empty_after = slice(FRAME_DIM * (est.n - 1), n)
+    assert np.abs(J0[:, empty_after]).max() < 1e-9 * np.abs(J0).max()
 
 
 def test_one_compilation_over_a_moving_window(seq):
