@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from .factors import curve
-from .solver import STRATEGIES, least_squares
+from .solver import least_squares
 
 TOL = dict(gtol=1e-12, xtol=1e-12, ftol=1e-15, max_iterations=500)
 VARIANTS = [("lm", s) for s in ("nielsen", "marquardt", "gavin1", "gavin2", "gavin3")] + [
