@@ -120,19 +120,19 @@ def test_gauge_null_space_is_four_dimensional(seq):
         ratio = np.linalg.norm(HN[:, i]) / (np.linalg.norm(H, 2) * np.linalg.norm(N[:, i]))
         assert ratio < 1e-9, (i, ratio)
     # (2) and there are no others.  In a basis scaled to unit diagonal exactly four
-    # eigenvalues are at round-off (measured ~1e-15 relative); the next two (~6e-14)
-    # are the weakly observable tilt / accelerometer-bias pair of a 1 s window with
-    # little roll and pitch excitation — small, but 60x above round-off.
+    # eigenvalues are at round-off (measured <= 3e-16 relative); the next two (1.8e-14,
+    # 2.2e-14) are the weakly observable tilt / accelerometer-bias pair of a 1 s window
+    # with little roll and pitch excitation — small, but 60x above round-off.
     Hl = H[np.ix_(live, live)]
     s = 1.0 / np.sqrt(np.diag(Hl))
-    ev, V = np.linalg.eigh(s[:, None] * Hl * s[None, :])
-    null = ev < 5e-15 * ev.max()
-    assert null.sum() == 4, ev[:8]
-    # the numerical null space is the analytic one
-    Ns = (N[live] / s[:, None])
-    Q = np.linalg.qr(Ns)[0]
-    overlap = np.linalg.svd(Q.T @ V[:, null], compute_uv=False)
-    assert overlap.min() > 1 - 1e-4, overlap  # principal angles below 1 degree
+    ev = np.linalg.eigvalsh(s[:, None] * Hl * s[None, :])
+    assert np.sum(ev < 5e-15 * ev.max()) == 4, ev[:8]
+    # with the analytic null space projected out, nothing else is (numerically) null:
+    # the smallest remaining eigenvalue is the physical tilt / b_a pair, far above round-off
+    Q = np.linalg.qr(N[live] / s[:, None])[0]
+    P = np.eye(Q.shape[0]) - Q @ Q.T
+    rest = np.linalg.eigvalsh(P @ (s[:, None] * Hl * s[None, :]) @ P)[4:]
+    assert rest.min() > 5e-15 * ev.max(), rest[:4]
 
 
 def test_solution_is_stationary_point_of_plain_cost(full_window):
