@@ -363,18 +363,10 @@ class SlidingWindowEstimator:
         # landmarks hosted in the dropped frame move to the newest one, if it sees them
         T_wc = self._camera_poses()
         for s in np.flatnonzero((self.lm_id >= 0) & (self.host == c)):
-            if not self.obs_mask[s, F - 1]:
+            if self.obs_mask[s, F - 1]:
+                self._rehost(s, c, F - 1, T_wc)
+            else:
                 self._free(s)
-                continue
-            if self.lm_active[s]:
-                R0, p0 = T_wc[c]
-                R1, p1 = T_wc[F - 1]
-                Xc = R1.T @ (R0 @ (np.append(self.obs_uv[s, c], 1.0) / self.inv_depth[s]) + p0 - p1)
-                if not (self.cfg.min_depth < Xc[2] < self.cfg.max_depth):
-                    self._free(s)
-                    continue
-                self.inv_depth[s] = 1.0 / Xc[2]
-            self.host[s] = F - 1
         # slot F−1 → F−2
         self.poses[c], self.sbs[c], self.times[c] = self.poses[F - 1], self.sbs[F - 1], self.times[F - 1]
         self.poses[F - 1], self.sbs[F - 1], self.times[F - 1] = np.asarray(_pose.identity()), 0.0, np.nan
@@ -499,6 +491,19 @@ class SlidingWindowEstimator:
         for s in np.flatnonzero(bad):
             self._free(s)
 
+    def _rehost(self, s, old, new, T_wc):
+        """Hand landmark ``s`` from host slot ``old`` to ``new``, transferring its depth
+        (VINS-Mono's depth shift); frees it if the transferred depth is implausible."""
+        if self.lm_active[s]:
+            R0, p0 = T_wc[old]
+            R1, p1 = T_wc[new]
+            Xc = R1.T @ (R0 @ (np.append(self.obs_uv[s, old], 1.0) / self.inv_depth[s]) + p0 - p1)
+            if not (self.cfg.min_depth < Xc[2] < self.cfg.max_depth):
+                self._free(s)
+                return
+            self.inv_depth[s] = 1.0 / Xc[2]
+        self.host[s] = new
+
     def _free(self, s):
         self.slot_of.pop(int(self.lm_id[s]), None)
         self.lm_id[s], self.lm_active[s] = -1, False
@@ -512,23 +517,12 @@ class SlidingWindowEstimator:
         self.final.append(FrameEstimate(float(self.times[0]), self.poses[0].copy(), self.sbs[0].copy()))
         # re-host landmarks hosted in slot 0 to the next frame that sees them
         T_wc = self._camera_poses()
-        for s in np.flatnonzero(self.lm_id >= 0):
-            if self.host[s] != 0:
-                continue
+        for s in np.flatnonzero((self.lm_id >= 0) & (self.host == 0)):
             later = np.flatnonzero(self.obs_mask[s, 1: self.n]) + 1
-            if later.size == 0:
+            if later.size:
+                self._rehost(s, 0, int(later[0]), T_wc)
+            else:
                 self._free(s)
-                continue
-            if self.lm_active[s]:
-                R0, p0 = T_wc[0]
-                R1, p1 = T_wc[later[0]]
-                X_w = R0 @ (np.append(self.obs_uv[s, 0], 1.0) / self.inv_depth[s]) + p0
-                Xc = R1.T @ (X_w - p1)
-                if not (self.cfg.min_depth < Xc[2] < self.cfg.max_depth):
-                    self._free(s)
-                    continue
-                self.inv_depth[s] = 1.0 / Xc[2]
-            self.host[s] = later[0]
         # slide every per-frame array by one slot
         self.poses = np.concatenate([self.poses[1:], np.asarray(_pose.identity())[None]])
         self.sbs = np.concatenate([self.sbs[1:], np.zeros((1, 9))])
