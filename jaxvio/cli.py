@@ -7,13 +7,39 @@ import sys
 import time
 
 
-def _demo(args) -> int:
-    from . import curve_fit
+def _progress(every_s: float = 5.0):
+    """A progress line every ``every_s`` seconds of wall time (and at the end)."""
+    state = {"t": time.perf_counter()}
 
+    def show(i, n, est):
+        now = time.perf_counter()
+        if now - state["t"] >= every_s or i == n:
+            state["t"] = now
+            print(f"  frame {i}/{n}  t = {est.online[-1].t:5.2f} s  keyframes in window {est.n}  "
+                  f"landmarks {int(est.lm_active.sum())}", flush=True)
+
+    return show
+
+
+def _demo(args) -> int:
+    from pathlib import Path
+
+    from . import demo
+    from .window import WindowConfig
+
+    if not args.duration > 0:
+        raise ValueError(f"--duration must be positive, got {args.duration}")
     t0 = time.perf_counter()
-    print("jaxvio demo: the least-squares core on the lecture's curve-fitting homework")
-    curve_fit.run(args.out, seed=args.seed)
-    print(f"\ndone in {time.perf_counter() - t0:.1f} s; outputs in {args.out}/")
+    cfg = WindowConfig(max_iterations=args.iterations)
+    print(f"jaxvio demo: sliding-window VIO on the standard simulated sequence ({args.duration:g} s, "
+          f"seed {args.seed}, default noise: 1 px, course IMU densities), window {cfg.window_size} + 1 keyframes")
+    r = demo.run_simulated(duration=args.duration, seed=args.seed, config=cfg, progress=_progress())
+    print()
+    demo.report(r)
+    out = Path(args.out)
+    path = demo.plot(r, out / "trajectory.png")
+    print(f"plot written to {path} (blue: ground truth, red: jaxvio VIO, green: IMU dead reckoning)")
+    print(f"done in {time.perf_counter() - t0:.1f} s")
     return 0
 
 
@@ -44,12 +70,21 @@ def _bench(args) -> int:
     return 0
 
 
+def _default_iterations() -> int:
+    from .window import WindowConfig
+
+    return WindowConfig().max_iterations
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="jaxvio", description="jaxvio: a JAX back end for visual-inertial odometry")
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
-    d = sub.add_parser("demo", help="run the built-in demo (no arguments needed)")
-    d.add_argument("--out", default="jaxvio_out", help="output folder for plots (default: jaxvio_out)")
-    d.add_argument("--seed", type=int, default=0)
+    d = sub.add_parser("demo", help="sliding-window VIO on the built-in simulated sequence (no arguments needed)")
+    d.add_argument("--out", default="jaxvio_out", help="output folder for the plot (default: jaxvio_out)")
+    d.add_argument("--seed", type=int, default=0, help="noise and landmark seed of the sequence (default 0)")
+    d.add_argument("--duration", type=float, default=20.0, help="sequence length [s] (default 20)")
+    d.add_argument("--iterations", type=int, default=_default_iterations(),
+                   help="LM iterations per window solve (default %(default)s)")
     d.set_defaults(func=_demo)
     f = sub.add_parser("fit", help="the curve-fitting homework: every solver and damping strategy")
     f.add_argument("--out", default="jaxvio_out")

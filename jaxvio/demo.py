@@ -32,10 +32,16 @@ def dead_reckoning(seq, frames, pose0, sb0):
     return np.array(poses)
 
 
-def run_simulated(*, duration: float = 20.0, keyframe_every: int = 1, n_random_landmarks: int = 114,
-                  config: WindowConfig = WindowConfig(), seed: int = 0, progress=None, **sim_kw) -> dict:
-    """Run the estimator on a simulated sequence; returns metrics and trajectories."""
-    seq = _sim.simulate(duration=duration, n_random_landmarks=n_random_landmarks, seed=seed, **sim_kw)
+def run_simulated(*, duration: float = 20.0, keyframe_every: int = 1, config: WindowConfig = WindowConfig(),
+                  seed: int = 0, progress=None, **sim_kw) -> dict:
+    """Run the estimator on a simulated sequence (``jaxvio.sim.simulate`` with its defaults
+    unless ``sim_kw`` says otherwise); feeds every ``keyframe_every``-th camera frame.
+
+    The estimate evaluated is the *online* one: each frame's state right after the
+    window solve that first included it (what a real-time system outputs).  Returns a
+    dict of metrics (``jaxvio.eval`` results), trajectories and timings.
+    """
+    seq = _sim.simulate(duration=duration, seed=seed, **sim_kw)
     gt = np.asarray(seq.body_poses)
     frames = list(range(0, len(seq.t_cam), keyframe_every))
     est = SlidingWindowEstimator(seq.imu_noise_model(), seq.T_bc, config, gravity=seq.gravity)
@@ -78,8 +84,12 @@ def plot(result, path) -> Path:
 def report(result, echo=print) -> None:
     est = result["estimator"]
     ft = result["frame_times"]
-    echo(f"frames processed: {len(ft)}  window: {est.F} keyframes, up to {est.M} landmarks; "
-         f"landmarks removed as outliers: {est.n_outliers_removed}")
+    seq = result["seq"]
+    echo(f"sequence: {seq.t_cam[result['frames'][-1]]:.0f} s simulated, {len(ft)} frames after the first; "
+         f"window: {est.F} keyframes, up to {est.M} landmarks; non-keyframes dropped: {est.n_dropped}; "
+         f"landmarks removed by the reprojection gate: {est.n_outliers_removed}")
+    echo("initialization: first ground-truth state (pose, velocity, biases); alignment for ATE: 4-DoF "
+         "(translation + yaw, the unobservable directions of VIO) and SE(3)")
     echo("| trajectory | ATE RMSE SE(3) [m] | ATE RMSE 4-DoF [m] | ATE max 4-DoF [m] | RPE 1 s trans. RMSE [m] | "
          "RPE 1 s rot. RMSE [deg] |")
     echo("|---|---|---|---|---|---|")
@@ -89,6 +99,10 @@ def report(result, echo=print) -> None:
     ratio = result["dr_ate_4dof"].rmse / max(result["ate_4dof"].rmse, 1e-300)
     echo(f"VIO is {ratio:.0f}x better than dead reckoning (ATE RMSE, 4-DoF alignment: translation + yaw).")
     iters = np.array(est.solve_iterations)
-    echo(f"time per frame after compilation: median {1e3 * np.median(ft[3:]):.1f} ms "
-         f"(window solve + marginalization + bookkeeping; {np.median(iters):.0f} LM iterations per solve); "
-         f"first frames (compilation): {ft[0] + ft[1]:.1f} s")
+    st = np.array(est.solve_times)
+    warm = st[est.F:]  # after the first full window (solve, marginalization and frame drop compiled)
+    echo(f"window solve after compilation: median {1e3 * np.median(warm):.1f} ms, 90th percentile "
+         f"{1e3 * np.percentile(warm, 90):.1f} ms ({np.median(iters):.0f} LM iterations, Schur complement on the "
+         f"inverse depths); whole frame incl. marginalization and bookkeeping: median {1e3 * np.median(ft[est.F:]):.1f} ms")
+    echo(f"compile time: window solve {st[0] - np.median(warm):.1f} s (first solve minus a warm one); "
+         f"slowest later frame {ft[1:].max():.1f} s (it compiles the marginalization and the frame drop)")

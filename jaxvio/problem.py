@@ -16,7 +16,7 @@ Factor groups, each evaluated with one ``vmap``:
   whitened by the square-root information of the preintegrated covariance, plain L2.
 * **visual** (landmark ``m`` seen in frame ``j`` ≠ its host, ``M·F`` slots):
   :func:`jaxvio.vision.residual`, whitened by ``sqrt_info`` (VINS-Mono: 460/1.5),
-  robust kernel with the Triggs correction (:func:`jaxvio.robust.weigh`).
+  robust kernel, first-order or with the Triggs correction (:func:`jaxvio.robust.weigh`).
 * **prior** (marginalization): a linear factor ``r = r₀ + J₀ (x ⊟ x_lin)`` over the
   frame tangents.
 
@@ -35,6 +35,7 @@ import dataclasses
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from . import imu as _imu
 from . import pose as _pose
@@ -92,6 +93,59 @@ class WindowData:
     gravity: jnp.ndarray  # (3,)
     vis_sqrt_info: jnp.ndarray  # scalar
     prior: Prior
+
+
+def check_window(x: WindowState, data: WindowData) -> None:
+    """Validate a window at the Python boundary; raises ``ValueError`` saying what to fix.
+
+    Checks the shapes against the capacity ``F, M``; finiteness of the state, of the
+    observations that are used and of the IMU whitening; unit quaternions; host slots
+    in ``[0, F)`` and on live frames; observations only of live frames (an observation
+    in an empty slot has no pose to be compared with); positive inverse depths for the
+    active landmarks (a point at or behind its host camera cannot be parametrized).
+    A window without visual factors is valid (IMU and prior only).
+    """
+    poses, sb, lam = (np.asarray(a) for a in (x.poses, x.speed_bias, x.inv_depth))
+    F, M = poses.shape[0], lam.shape[0]
+    fm, lm = np.asarray(data.frame_mask, bool), np.asarray(data.lm_mask, bool)
+    obs, uv = np.asarray(data.obs_mask, bool), np.asarray(data.obs_uv)
+    host = np.asarray(data.host)
+    want = {"poses": (poses.shape, (F, 7)), "speed_bias": (sb.shape, (F, 9)), "frame_mask": (fm.shape, (F,)),
+            "lm_mask": (lm.shape, (M,)), "host": (host.shape, (M,)), "obs_mask": (obs.shape, (M, F)),
+            "obs_uv": (uv.shape, (M, F, 2)), "uv_host": (np.shape(data.uv_host), (M, 2)),
+            "imu_mask": (np.shape(data.imu_mask), (F - 1,)), "imu_sqrt_info": (np.shape(data.imu_sqrt_info), (F - 1, 15, 15)),
+            "prior.J": (np.shape(data.prior.J), (FRAME_DIM * F, FRAME_DIM * F))}
+    for name, (got, exp) in want.items():
+        if tuple(got) != exp:
+            raise ValueError(f"window: {name} has shape {tuple(got)}, expected {exp} for {F} frame and {M} landmark slots")
+    live = fm.copy()
+    if not np.all(np.isfinite(poses[live])) or not np.all(np.isfinite(sb[live])):
+        raise ValueError("window: the state of a live frame is not finite")
+    qn = np.linalg.norm(poses[live, 3:], axis=1)
+    if np.any(np.abs(qn - 1.0) > 1e-6):
+        raise ValueError(f"window: pose quaternions must have unit norm (got norms {qn[np.abs(qn - 1) > 1e-6][:3]}); "
+                         "normalize them")
+    if np.any((host < 0) | (host >= F)):
+        raise ValueError(f"window: host slots must lie in [0, {F}), got {host[(host < 0) | (host >= F)][:5]}")
+    bad_host = lm & ~fm[np.clip(host, 0, F - 1)]
+    if bad_host.any():
+        raise ValueError(f"window: landmarks {np.flatnonzero(bad_host)[:5]} are hosted in empty frame slots")
+    used = obs & lm[:, None]
+    unknown = used & ~fm[None, :]
+    if unknown.any():
+        m, j = np.argwhere(unknown)[0]
+        raise ValueError(f"window: landmark {m} is observed in frame slot {j}, which holds no frame "
+                         f"({int(unknown.sum())} such observations); clear obs_mask there")
+    if not np.all(np.isfinite(uv[used])) or not np.all(np.isfinite(np.asarray(data.uv_host)[lm])):
+        raise ValueError("window: observations (obs_uv / uv_host) of active landmarks must be finite")
+    bad_lam = lm & ~(np.isfinite(lam) & (lam > 0))
+    if bad_lam.any():
+        raise ValueError(f"window: active landmarks need a finite, positive inverse depth; slots "
+                         f"{np.flatnonzero(bad_lam)[:5]} have {lam[bad_lam][:5]}")
+    if not np.all(np.isfinite(np.asarray(data.imu_sqrt_info)[np.asarray(data.imu_mask, bool)])):
+        raise ValueError("window: IMU square-root information is not finite (degenerate preintegration covariance?)")
+    if not (np.all(np.isfinite(np.asarray(data.prior.J))) and np.all(np.isfinite(np.asarray(data.prior.r)))):
+        raise ValueError("window: the prior (J0, r0) is not finite")
 
 
 # ----------------------------------------------------------------------------- manifold
@@ -174,10 +228,15 @@ class WindowProblem:
 
     ``jacobians``: ``"analytic"`` (hand-derived, default) or ``"autodiff"``
     (``jax.jacfwd`` of each factor's residual through its retraction).
+    ``robust_mode``: ``"first_order"`` (``W = ρ'I``, default) or ``"triggs"``
+    (:func:`jaxvio.robust.weigh`).  Cauchy has ``ρ'' < 0`` everywhere; Ceres then
+    weights first-order too (its ``Corrector`` drops the second-order term when
+    ``ρ'' ≤ 0``).  With the clipped Triggs model, Gauss-Newton steps from a warm start
+    are rejected here (about a third of the 1-px residuals lie where ``ρ' + 2ρ''s < 0``).
     """
 
     kernel: object = _robust.Cauchy(1.0)
-    robust_mode: str = _robust.TRIGGS
+    robust_mode: str = _robust.FIRST_ORDER
     jacobians: str = "analytic"
 
     # ---- manifold ----------------------------------------------------------------

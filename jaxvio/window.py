@@ -26,6 +26,7 @@ directions a visual-inertial window cannot observe, and a weak prior its biases.
 from __future__ import annotations
 
 import dataclasses
+import time
 from functools import partial
 
 import jax
@@ -36,7 +37,7 @@ from . import imu as _imu
 from . import pose as _pose
 from . import robust as _robust
 from . import so3
-from .problem import FRAME_DIM, Prior, WindowData, WindowProblem, WindowState
+from .problem import FRAME_DIM, Prior, WindowData, WindowProblem, WindowState, check_window
 from .solver import Status, Tolerances
 from .solver import lm as _lm
 from .solver.damping import get as _strategy
@@ -47,10 +48,14 @@ class WindowConfig:
     """Capacity and tuning of the estimator (VINS-Mono defaults where it has them)."""
 
     window_size: int = 10  # N: the window holds N + 1 frames
-    max_landmarks: int = 200  # M
+    max_landmarks: int = 300  # M
     max_iterations: int = 10  # LM iterations per window solve
     vis_sqrt_info: float = 460.0 / 1.5  # focal / 1.5 px, as VINS-Mono
     kernel: object = _robust.Cauchy(1.0)
+    # Cauchy's rho'' < 0 everywhere: Ceres then weights first-order (J~ = sqrt(rho') J); the
+    # clipped Triggs model makes Gauss-Newton steps fail here (notebook 03, section 5)
+    robust_mode: str = _robust.FIRST_ORDER
+    tau: float = 1e-12  # mu0 = tau max diag H; diag H holds the stiff gauge prior and bias random walks
     jacobians: str = "analytic"
     min_parallax: float = 10.0 / 460.0  # [rad] between the extreme rays before a landmark is triangulated
     min_views: int = 3  # observations needed to triangulate
@@ -59,14 +64,18 @@ class WindowConfig:
     max_depth: float = 200.0
     prior_position_sigma: float = 1e-3  # gauge prior on the first frame [m]
     prior_yaw_sigma: float = 1e-3  # [rad]
-    prior_tilt_sigma: float | None = None  # roll/pitch of the first frame [rad]; None: no prior (IMU observes them)
-    prior_velocity_sigma: float | None = None  # first-frame velocity [m/s]; None: no prior
+    # initialize() takes a known first state (ground truth in the simulator): roll/pitch
+    # and velocity priors on it; None leaves them to the IMU and the camera
+    prior_tilt_sigma: float | None = 1e-3  # [rad]
+    prior_velocity_sigma: float | None = 1e-2  # [m/s]
     prior_acc_bias_sigma: float = 0.1  # weak prior on the first biases [m/s²]
     prior_gyro_bias_sigma: float = 0.01  # [rad/s]
     bias_repropagate_acc: float = 0.1  # re-integrate a segment when b_a moved more than this [m/s²]
     bias_repropagate_gyro: float = 0.01  # ... or b_g more than this [rad/s]
     marginalization_eps: float = 1e-8
-    keyframe_parallax: float | None = None  # VINS-Mono's MIN_PARALLAX (10 px / f); None: every frame is a keyframe
+    # VINS-Mono's MIN_PARALLAX (10 px / f): below it the second-newest frame is dropped
+    # (MARGIN_SECOND_NEW) instead of the oldest marginalized; None: every frame is a keyframe
+    keyframe_parallax: float | None = 10.0 / 460.0
 
     @property
     def frames(self) -> int:
@@ -82,11 +91,20 @@ def window_tolerances(gtol=1e-10, xtol=1e-10, ftol=1e-10, tau=1e-4) -> Tolerance
 
 
 @partial(jax.jit, static_argnames=("problem", "max_iterations"))
-def solve_window(problem: WindowProblem, x: WindowState, data: WindowData, max_iterations: int = 10,
-                 tol: Tolerances | None = None):
-    """One LM solve of the window (the solver's loop, Nielsen damping)."""
-    tol = window_tolerances() if tol is None else tol
+def _solve_window(problem: WindowProblem, x: WindowState, data: WindowData, max_iterations: int, tol: Tolerances):
     return _lm.solve(problem, x, data, tol, strategy=_strategy("nielsen"), max_iterations=max_iterations)
+
+
+def solve_window(problem: WindowProblem, x: WindowState, data: WindowData, max_iterations: int = 10,
+                 tol: Tolerances | None = None, *, check: bool = True):
+    """One LM solve of the window (the solver's loop, Nielsen damping), compiled once
+    per capacity.  ``check`` validates the window first (:func:`jaxvio.problem.check_window`);
+    a point that moves behind a camera during the solve gives a zero-weight, flagged
+    residual, never NaN.  Returns the solver's :class:`jaxvio.solver.Result`."""
+    if check:
+        check_window(x, data)
+    tol = window_tolerances() if tol is None else tol
+    return _solve_window(problem, x, data, max_iterations, tol)
 
 
 def _sqrt_form(H, b, eps):
@@ -115,6 +133,13 @@ def marginalize_oldest(problem: WindowProblem, x: WindowState, data: WindowData,
     are eliminated first (Schur complement on their 1×1 blocks), then frame 0
     (``H* = H_rr − H_r0 H_00⁺ H_0r``, ``b* = b_r − H_r0 H_00⁺ b_0``); the result is
     stored as ``J₀, r₀`` (:func:`_sqrt_form`).
+
+    As in VINS-Mono, a landmark hosted in frame 0 that later frames still see is
+    marginalized too (all its factors) and then re-hosted with a fresh inverse depth,
+    so its later observations enter the prior again at the next slide.  That counts
+    visual information more than once, but it is what carries the map from window to
+    window: leaving the still-tracked landmarks out of the prior (only IMU in it) gave
+    an ATE of 5.5 m instead of 0.03-0.06 m on the standard sequence.
     """
     F = x.poses.shape[0]
     involved = data.host == 0
@@ -227,7 +252,7 @@ class SlidingWindowEstimator:
         self.noise = noise
         self.T_bc = np.asarray(T_bc, dtype=np.float64)
         self.gravity = np.asarray(_imu.G_W if gravity is None else gravity, dtype=np.float64)
-        self.problem = WindowProblem(kernel=config.kernel, jacobians=config.jacobians)
+        self.problem = WindowProblem(kernel=config.kernel, jacobians=config.jacobians, robust_mode=config.robust_mode)
         F, M = config.frames, config.max_landmarks
         self.F, self.M = F, M
         self.poses = np.tile(np.asarray(_pose.identity()), (F, 1))
@@ -250,6 +275,7 @@ class SlidingWindowEstimator:
         self.final: list[FrameEstimate] = []
         self.solve_status: list[int] = []
         self.solve_iterations: list[int] = []
+        self.solve_times: list[float] = []  # wall time of each window solve [s] (the first includes compilation)
         self.cost_history: list[tuple[float, float]] = []
         self.n_outliers_removed = 0
         self.n_dropped = 0  # frames removed by MARGIN_SECOND_NEW
@@ -282,11 +308,26 @@ class SlidingWindowEstimator:
 
     # ---- per frame -------------------------------------------------------------------
     def add_frame(self, t, imu_samples, landmark_ids, uv):
-        """Process one camera frame: IMU segment since the last frame, its observations."""
+        """Process one camera frame: IMU segment since the last frame, its observations.
+
+        ``imu_samples = (t, acc, gyr)`` covers the previous frame time to ``t``;
+        ``landmark_ids (n,)`` are non-negative integers, ``uv (n, 2)`` normalized image
+        coordinates.  An id not seen before starts a new track (triangulated once it has
+        ``min_views`` observations with ``min_parallax``); ids of tracks that were dropped
+        start afresh.  Bad input raises ``ValueError`` and leaves the estimator unchanged.
+        """
         if self.n == 0:
             raise RuntimeError("call initialize() before add_frame()")
         t_imu, acc, gyr = (np.asarray(a, np.float64) for a in imu_samples)
-        landmark_ids = np.asarray(landmark_ids, dtype=np.int64)
+        ids_in = np.asarray(landmark_ids)
+        if ids_in.ndim != 1 or (ids_in.size and not np.issubdtype(ids_in.dtype, np.integer)):
+            raise ValueError(f"add_frame: landmark_ids must be a 1-D integer array, got dtype {ids_in.dtype}, "
+                             f"shape {ids_in.shape}")
+        landmark_ids = ids_in.astype(np.int64)
+        if np.any(landmark_ids < 0):
+            raise ValueError("add_frame: landmark ids must be >= 0 (a new id starts a new track)")
+        if np.unique(landmark_ids).size != landmark_ids.size:
+            raise ValueError("add_frame: a landmark id appears twice in one frame; pass one observation per landmark")
         uv = np.asarray(uv, np.float64)
         if uv.shape != (landmark_ids.shape[0], 2):
             raise ValueError(f"add_frame: uv must be (n, 2) for n landmark ids, got {uv.shape} for {landmark_ids.shape}")
@@ -467,7 +508,10 @@ class SlidingWindowEstimator:
     def _solve(self):
         data = self.window_data()
         x0 = self.state()
-        res = solve_window(self.problem, x0, data, max_iterations=self.cfg.max_iterations)
+        t0 = time.perf_counter()
+        res = jax.block_until_ready(solve_window(self.problem, x0, data, max_iterations=self.cfg.max_iterations,
+                                                 tol=window_tolerances(tau=self.cfg.tau)))
+        self.solve_times.append(time.perf_counter() - t0)
         status = int(res.status)
         self.solve_status.append(status)
         self.solve_iterations.append(int(res.iterations))

@@ -19,16 +19,29 @@ import numpy as np
 
 import jaxvio  # noqa: F401
 from jaxvio import sim
-from jaxvio.window import SlidingWindowEstimator, WindowConfig, marginalize_oldest, solve_window, window_tolerances
+from jaxvio.window import (SlidingWindowEstimator, WindowConfig, _solve_window, marginalize_oldest, solve_window,
+                           window_tolerances)
+
+
+class _Recording(SlidingWindowEstimator):
+    """Keeps the (state, data) that entered the latest window solve."""
+
+    def _solve(self):
+        self.last_input = (self.state(), self.window_data())
+        super()._solve()
 
 
 def build_window(n_random=114, seed=0):
-    seq = sim.simulate(duration=1.0, n_random_landmarks=n_random, seed=seed)
+    """A full window (11 keyframes) as it enters its solve: the IMU-predicted newest frame,
+    the prior from the earlier marginalizations."""
+    seq = sim.simulate(duration=2.0, n_random_landmarks=n_random, seed=seed)
     cfg = WindowConfig(max_landmarks=160)
-    est = SlidingWindowEstimator(seq.imu_noise_model(), seq.T_bc, cfg, gravity=seq.gravity)
+    est = _Recording(seq.imu_noise_model(), seq.T_bc, cfg, gravity=seq.gravity)
     est.initialize(seq.t_cam[0], np.asarray(seq.body_poses)[0], seq.speed_bias(0))
-    for j in range(1, 15):
+    for j in range(1, len(seq.t_cam)):
         est.add_frame(seq.t_cam[j], seq.imu_segment(seq.t_cam[j - 1], seq.t_cam[j]), *seq.frame(j))
+        if est.n_dropped + len(est.final) >= 5 and est.n == est.F - 1:
+            break  # the window has slid a few times; the last solve saw a full window
     return est, seq
 
 
@@ -48,15 +61,18 @@ def main():
     ap.add_argument("--repeats", type=int, default=20)
     a = ap.parse_args()
     est, _ = build_window()
-    x, d, prob = est.state(), est.window_data(), est.problem
+    (x, d), prob = est.last_input, est.problem
+    n_frames = int(np.asarray(d.frame_mask).sum())
     _, act = prob.visual_residuals(x, d)
     n_vis = int(np.asarray(act).sum())
     n_lm = int(np.asarray(d.lm_mask).sum())
     tol = window_tolerances(0.0, 0.0, 0.0)  # exactly --iterations iterations
 
+    # compile time: a fresh compilation of the jitted solve (the estimator compiled its own already)
+    jax.clear_caches()
     t0 = time.perf_counter()
-    jax.block_until_ready(solve_window(prob, x, d, max_iterations=a.iterations, tol=tol))
-    t_first = time.perf_counter() - t0
+    _solve_window.lower(prob, x, d, a.iterations, tol).compile()
+    t_compile = time.perf_counter() - t0
     t_solve = timed(lambda: solve_window(prob, x, d, max_iterations=a.iterations, tol=tol), a.repeats)
     lin = jax.jit(prob.linearize)
     t_lin = timed(lambda: lin(x, d), a.repeats)
@@ -65,11 +81,11 @@ def main():
     D = 1e-4 * np.asarray(sys_.diag())
     t_lsolve = timed(lambda: solve(sys_, D), a.repeats)
     t_marg = timed(lambda: marginalize_oldest(prob, x, d), a.repeats)
-    print(f"window: {est.n} keyframes (capacity {est.F}), {n_lm} landmarks (capacity {est.M}), "
-          f"{n_vis} visual factors, {est.n - 1} IMU factors; reduced system {15 * est.F}x{15 * est.F}\n")
+    print(f"window: {n_frames} keyframes (capacity {est.F}), {n_lm} landmarks (capacity {est.M}), "
+          f"{n_vis} visual factors, {n_frames - 1} IMU factors; reduced system {15 * est.F}x{15 * est.F}\n")
     print("| what | time |")
     print("|---|---|")
-    print(f"| compile solve_window | {t_first - t_solve:.2f} s |")
+    print(f"| compile solve_window (once per capacity) | {t_compile:.2f} s |")
     print(f"| window solve, {a.iterations} LM iterations | {1e3 * t_solve:.1f} ms |")
     print(f"| per iteration | {1e3 * t_solve / a.iterations:.2f} ms |")
     print(f"| one linearization (residuals, Jacobians, assembly) | {1e3 * t_lin:.2f} ms |")

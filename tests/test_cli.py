@@ -31,13 +31,30 @@ def test_unknown_command_fails():
 
 
 @pytest.mark.slow
-def test_demo_prints_estimates_table_and_plot_path(tmp_path):
+def test_demo_runs_vio_and_reports_accuracy_timing_and_plot(tmp_path):
     r = run_cli("demo", "--out", str(tmp_path / "out"))
     assert r.returncode == 0, r.stderr
+    out = r.stdout
+    assert "frame 600/600" in out  # progress, the whole 20 s sequence
+    rows = {line.split("|")[1].strip(): [float(v) for v in line.split("|")[2:-1]]
+            for line in out.splitlines() if line.startswith("| jaxvio VIO") or line.startswith("| IMU dead")}
+    vio, dr = rows["jaxvio VIO"], rows["IMU dead reckoning"]
+    assert vio[1] <= 0.05, out  # ATE RMSE, 4-DoF alignment (measured 0.029 m)
+    assert dr[1] >= 10 * vio[1]
+    assert "window solve after compilation: median" in out and "compile time: window solve" in out
+    plot = out.split("plot written to ")[1].split()[0]
+    assert Path(plot).exists() and Path(plot).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_demo_rejects_bad_duration():
+    r = run_cli("demo", "--duration", "-1")
+    assert r.returncode == 2 and "--duration must be positive" in r.stderr
+
+
+def test_fit_writes_the_homework_outputs(tmp_path):
+    r = run_cli("fit", "--out", str(tmp_path / "out"))
+    assert r.returncode == 0, r.stderr
     assert "| lm/nielsen |" in r.stdout and "| lm/gavin2 |" in r.stdout and "| dogleg |" in r.stdout
-    assert "mu plot written to" in r.stdout
-    plot = r.stdout.split("mu plot written to ")[1].split()[0]
-    assert Path(plot).exists() and Path(plot).stat().st_size > 1000
     mu = np.loadtxt(tmp_path / "out" / "mu_vs_iteration_nielsen.csv", delimiter=",", skiprows=1)
     assert mu.shape[1] == 2 and np.all(mu[:, 1] > 0)
 

@@ -9,7 +9,9 @@ import pytest
 
 from jaxvio import robust, sim
 from jaxvio.problem import FRAME_DIM, Prior, WindowProblem
-from jaxvio.window import SlidingWindowEstimator, WindowConfig, marginalize_oldest, solve_window, window_tolerances
+from jaxvio.solver import Status
+from jaxvio.window import (SlidingWindowEstimator, WindowConfig, _solve_window, marginalize_oldest, solve_window,
+                           window_tolerances)
 
 CFG = WindowConfig(window_size=6, max_landmarks=60, max_iterations=8)
 
@@ -161,14 +163,13 @@ def test_analytic_and_autodiff_modes_reach_same_solution(full_window):
     a, b = run_("analytic", 12, zero), run_("autodiff", 12, zero)
     for u, v in zip(jax.tree_util.tree_leaves(a.x), jax.tree_util.tree_leaves(b.x)):
         np.testing.assert_allclose(np.asarray(u), np.asarray(v), rtol=1e-8, atol=1e-8)
-    # and the same converged cost; the states agree to ~1e-7 only along the weakly
-    # observable tilt / accelerometer-bias direction of this short (0.2 s) window,
-    # where the cost is flat to round-off (measured difference 6e-8)
+    # and the same converged solution (measured: agree to 1e-15)
     tol = window_tolerances(0.0, 1e-15, 1e-15)
     a, b = run_("analytic", 200, tol), run_("autodiff", 200, tol)
+    assert Status(int(a.status)).name.startswith("CONVERGED") and int(a.status) == int(b.status)
     np.testing.assert_allclose(float(a.cost), float(b.cost), rtol=1e-12)
     for u, v in zip(jax.tree_util.tree_leaves(a.x), jax.tree_util.tree_leaves(b.x)):
-        np.testing.assert_allclose(np.asarray(u), np.asarray(v), rtol=1e-6, atol=1e-6)
+        np.testing.assert_allclose(np.asarray(u), np.asarray(v), rtol=0, atol=1e-8)
 
 
 def test_marginalization_prior_is_the_schur_complement(seq):
@@ -200,11 +201,11 @@ def test_marginalization_prior_is_the_schur_complement(seq):
 
 
 def test_one_compilation_over_a_moving_window(seq):
-    before = solve_window._cache_size()
+    before = _solve_window._cache_size()
     run(seq, CFG.frames + 6)
-    mid = solve_window._cache_size()
+    mid = _solve_window._cache_size()
     run(seq, CFG.frames + 10, start=2)
-    assert solve_window._cache_size() == mid and mid - before <= 1
+    assert _solve_window._cache_size() == mid and mid - before <= 1
 
 
 def test_window_without_visual_factors_stays_finite(seq):
@@ -253,3 +254,46 @@ def test_margin_second_new_drops_non_keyframes(seq):
     assert np.all(np.isfinite(est.poses)) and np.all(np.isfinite(est.prior.J))
     err = np.linalg.norm(est.online[-1].pose[:3] - gt[last - 1, :3])
     assert err < 0.1, err
+
+
+def test_check_window_names_what_is_wrong(full_window):
+    est = full_window
+    x, d = est.state(), est.window_data()
+    assert est.n < est.F  # the window has slid: its last slot is empty
+    m = int(np.flatnonzero(np.asarray(d.lm_mask))[0])
+    empty = est.F - 1
+
+    def bad(msg, **kw):
+        data = dataclasses.replace(d, **{k: v for k, v in kw.items() if k != "x"})
+        with pytest.raises(ValueError, match=msg):
+            solve_window(est.problem, kw.get("x", x), data)
+
+    bad("holds no frame", obs_mask=jnp.asarray(np.asarray(d.obs_mask)).at[m, empty].set(True))
+    bad("hosted in empty frame slots", host=jnp.asarray(d.host).at[m].set(empty))
+    bad(r"host slots must lie in", host=jnp.asarray(d.host).at[m].set(est.F + 3))
+    j = int(np.flatnonzero(np.asarray(d.obs_mask)[m])[-1])
+    bad("must be finite", obs_uv=jnp.asarray(d.obs_uv).at[m, j, 0].set(np.nan))
+    bad("positive inverse depth", x=dataclasses.replace(x, inv_depth=x.inv_depth.at[m].set(-0.2)))
+    bad("unit norm", x=dataclasses.replace(x, poses=x.poses.at[0, 3].mul(1.1)))
+    bad("expected", obs_mask=jnp.asarray(d.obs_mask)[:, :-1])
+    # nothing was mutated, and the valid window still solves to finite states
+    res = solve_window(est.problem, x, d)
+    assert all(np.all(np.isfinite(np.asarray(a))) for a in jax.tree_util.tree_leaves(res.x))
+
+
+def test_landmark_ids_are_validated_and_new_ids_start_tracks(seq):
+    est = run(seq, 4)
+    seg = seq.imu_segment(seq.t_cam[3], seq.t_cam[4])
+    ids, uv = seq.frame(4)
+    with pytest.raises(ValueError, match=">= 0"):
+        est.add_frame(seq.t_cam[4], seg, np.r_[ids[:-1], -1], uv)
+    with pytest.raises(ValueError, match="twice"):
+        est.add_frame(seq.t_cam[4], seg, np.r_[ids[:-1], ids[0]], uv)
+    with pytest.raises(ValueError, match="integer"):
+        est.add_frame(seq.t_cam[4], seg, ids.astype(float), uv)
+    n_tracks = int((est.lm_id >= 0).sum())
+    new = ids.max() + 1000  # an id never seen: a new, not yet triangulated track
+    est.add_frame(seq.t_cam[4], seg, np.r_[ids, new], np.vstack([uv, [0.01, 0.02]]))
+    s = est.slot_of[int(new)]
+    assert est.lm_id[s] == new and not est.lm_active[s] and (est.lm_id >= 0).sum() == n_tracks + 1
+    assert np.all(np.isfinite(est.poses)) and np.all(np.isfinite(est.inv_depth))
