@@ -105,4 +105,5 @@ def report(result, echo=print) -> None:
          f"{1e3 * np.percentile(warm, 90):.1f} ms ({np.median(iters):.0f} LM iterations, Schur complement on the "
          f"inverse depths); whole frame incl. marginalization and bookkeeping: median {1e3 * np.median(ft[est.F:]):.1f} ms")
     echo(f"compile time: window solve {st[0] - np.median(warm):.1f} s (first solve minus a warm one); "
-         f"slowest later frame {ft[1:].max():.1f} s (it compiles the marginalization and the frame drop)")
+         f"slowest later frame {ft[1:].max():.1f} s (first marginalization / frame drop; each new IMU "
+         f"segment length bucket compiles the preintegration once)")

@@ -567,10 +567,32 @@ def _sample_periods(dts, sample_period):
     return 0.5 * (left + right)
 
 
+def _bucket(n: int) -> int:
+    """Padded sample count: the next power of two, at least 16 (few compilations)."""
+    return max(16, 1 << (int(n) - 1).bit_length())
+
+
+def _pad_samples(t, acc, gyr):
+    """Pad a segment to :func:`_bucket` samples.  The padding continues the time grid
+    with the last interval and repeats the last sample; its steps are masked out in
+    :func:`_preintegrate_core`, so the result equals the unpadded one exactly."""
+    n = t.shape[0]
+    extra = _bucket(n) - n
+    if extra == 0:
+        return t, acc, gyr
+    step = t[-1] - t[-2]
+    t = jnp.concatenate([t, t[-1] + step * jnp.arange(1, extra + 1, dtype=t.dtype)])
+    acc = jnp.concatenate([acc, jnp.repeat(acc[-1:], extra, axis=0)])
+    gyr = jnp.concatenate([gyr, jnp.repeat(gyr[-1:], extra, axis=0)])
+    return t, acc, gyr
+
+
 @partial(jax.jit, static_argnames=("method", "propagation", "sample_period"))
-def _preintegrate_core(t, acc, gyr, b_a, b_g, noise, method, propagation, sample_period):
+def _preintegrate_core(t, acc, gyr, b_a, b_g, noise, method, propagation, sample_period, n_steps):
+    """Midpoint preintegration over the first ``n_steps`` intervals of the (padded) samples."""
     jac_fn = _JACOBIANS[method]
     dts = t[1:] - t[:-1]
+    valid = jnp.arange(dts.shape[0]) < n_steps
     var_s = noise.sample_variances(_sample_periods(dts, sample_period))  # (K+1, 6)
     var_b = noise.bias_variances(dts)  # (K, 6)
     x0 = DeltaState.start(b_a, b_g)
@@ -582,10 +604,9 @@ def _preintegrate_core(t, acc, gyr, b_a, b_g, noise, method, propagation, sample
 
     def body(carry, xs):
         x, J, S = carry
-        dt, a0, w0, a1, w1, vs0, vs1, vb = xs
+        ok, dt, a0, w0, a1, w1, vs0, vs1, vb = xs
         nxt, (w, a0h, a1h) = _step_state(x, a0, w0, a1, w1, dt)
         F, G = jac_fn(x.q, nxt.q, w, a0h, a1h, dt)
-        J = F @ J
         if propagation == "correlated":
             A = jnp.zeros((21, 21)).at[:15, :15].set(F).at[:15, 15:].set(G[:, 0:6])
             B = (
@@ -602,13 +623,14 @@ def _preintegrate_core(t, acc, gyr, b_a, b_g, noise, method, propagation, sample
             A, B = F, G
             qd = jnp.concatenate([vs0, vs1, vb])
         S = A @ S @ A.T + (B * qd) @ B.T
-        return (nxt, J, S), None
+        new = (nxt, F @ carry[1], S)
+        return jax.tree_util.tree_map(lambda u, v: jnp.where(ok, u, v), new, carry), None
 
-    xs = (dts, acc[:-1], gyr[:-1], acc[1:], gyr[1:], var_s[:-1], var_s[1:], var_b)
+    xs = (valid, dts, acc[:-1], gyr[:-1], acc[1:], gyr[1:], var_s[:-1], var_s[1:], var_b)
     (x, J, S), _ = lax.scan(body, (x0, J0, S0), xs)
     P = S[:15, :15]
     P = 0.5 * (P + P.T)
-    return x, J, P, t[-1] - t[0], jnp.max(dts)
+    return x, J, P, t[n_steps] - t[0], jnp.max(jnp.where(valid, dts, 0.0))
 
 
 @jax.jit
@@ -748,7 +770,9 @@ def preintegrate(
 
 
 def _build(t, acc, gyr, b_a, b_g, noise, method, propagation, sample_period, keep_samples):
-    x, J, P, dt, gap = _preintegrate_core(t, acc, gyr, b_a, b_g, noise, method, propagation, sample_period)
+    tp, ap, gp = _pad_samples(t, acc, gyr)
+    x, J, P, dt, gap = _preintegrate_core(tp, ap, gp, b_a, b_g, noise, method, propagation, sample_period,
+                                          jnp.int32(t.shape[0] - 1))
     return Preintegrated(
         alpha=x.alpha,
         beta=x.beta,

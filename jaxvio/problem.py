@@ -42,7 +42,6 @@ from . import pose as _pose
 from . import robust as _robust
 from . import so3
 from . import vision as _vision
-from .solver.linear import cholesky_solve
 
 FRAME_DIM = 15
 
@@ -164,59 +163,9 @@ def frame_minus(pose, sb, pose0, sb0):
 # ----------------------------------------------------------------------------- Schur system
 
 
-@jax.tree_util.register_dataclass
-@dataclasses.dataclass(frozen=True)
-class SchurSystem:
-    """Normal equations with the landmark block diagonal::
-
-        [H_pp   H_pl] [δp]   [b_p]
-        [H_plᵀ  H_ll] [δl] = [b_l],     H_ll = diag(h_ll)
-
-    ``solve`` eliminates the landmarks: ``S = A − H_pl C⁻¹ H_plᵀ``,
-    ``S δp = b_p − H_pl C⁻¹ b_l``, ``δl = C⁻¹ (b_l − H_plᵀ δp)`` with
-    ``A = H_pp + D_p`` and ``C = H_ll + D_l``.
-    """
-
-    H_pp: jnp.ndarray
-    H_pl: jnp.ndarray
-    h_ll: jnp.ndarray
-    b: jnp.ndarray
-
-    @property
-    def n_p(self) -> int:
-        return self.H_pp.shape[0]
-
-    def diag(self):
-        return jnp.concatenate([jnp.diag(self.H_pp), self.h_ll])
-
-    def gradient(self):
-        return -self.b
-
-    def matvec(self, v):
-        vp, vl = v[: self.n_p], v[self.n_p :]
-        return jnp.concatenate([self.H_pp @ vp + self.H_pl @ vl, self.H_pl.T @ vp + self.h_ll * vl])
-
-    def reduced(self, damping):
-        """The Schur complement ``S`` and its right-hand side, with damping."""
-        bp, bl = self.b[: self.n_p], self.b[self.n_p :]
-        c = self.h_ll + damping[self.n_p :]
-        cinv = jnp.where(c > 0, 1.0 / jnp.where(c > 0, c, 1.0), 0.0)
-        S = self.H_pp + jnp.diag(damping[: self.n_p]) - (self.H_pl * cinv) @ self.H_pl.T
-        return 0.5 * (S + S.T), bp - self.H_pl @ (cinv * bl), cinv
-
-    def solve(self, damping):
-        S, rhs, cinv = self.reduced(damping)
-        dp, ok = cholesky_solve(S, rhs)
-        dl = cinv * (self.b[self.n_p :] - self.H_pl.T @ dp)
-        dx = jnp.concatenate([dp, dl])
-        ok = ok & jnp.all(jnp.isfinite(dx))
-        return jnp.where(ok, dx, 0.0), ok
-
-    def dense(self):
-        """The full ``H`` (for tests and pictures)."""
-        top = jnp.concatenate([self.H_pp, self.H_pl], axis=1)
-        bot = jnp.concatenate([self.H_pl.T, jnp.diag(self.h_ll)], axis=1)
-        return jnp.concatenate([top, bot], axis=0)
+# The Schur system now lives in jaxvio.solver.schur (it serves the window's 1x1
+# inverse-depth blocks and bundle adjustment's 3x3 point blocks); re-exported here.
+from .solver.schur import SchurSystem  # noqa: E402,F401
 
 
 # ----------------------------------------------------------------------------- the problem

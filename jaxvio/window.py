@@ -85,8 +85,10 @@ class WindowConfig:
 # ----------------------------------------------------------------------------- jitted kernels
 
 
-def window_tolerances(gtol=1e-10, xtol=1e-10, ftol=1e-10, tau=1e-4) -> Tolerances:
-    """Stopping tests of the window solve (see :class:`jaxvio.solver.Tolerances`)."""
+def window_tolerances(gtol=1e-10, xtol=1e-10, ftol=1e-10, tau=None) -> Tolerances:
+    """Stopping tests of the window solve (see :class:`jaxvio.solver.Tolerances`);
+    ``tau`` defaults to ``WindowConfig.tau``."""
+    tau = WindowConfig.tau if tau is None else tau
     return Tolerances(*(jnp.asarray(v, jnp.float64) for v in (gtol, xtol, ftol, 0.0, tau, 1.0, 1e16)))
 
 

@@ -1,12 +1,46 @@
-"""Benchmark: one sliding-window solve (11 keyframes, ~150 landmarks, ~1000+ visual factors).
+"""Benchmark: one sliding-window solve (11 keyframes, ~140 landmarks, ~1300 visual factors).
 
-    python scripts/bench_window.py [--iterations 10] [--repeats 20]
+    PYTHONPATH=. OPENBLAS_NUM_THREADS=1 python scripts/bench_window.py \
+        [--iterations 10] [--repeats 20] [--gtsam-repeats 7] [--no-gtsam] [--no-breakdown] [--peak-n 2000]
 
-Builds a real window by running the estimator over the first second of the
-standard simulated sequence, then times ``solve_window`` (10 LM iterations, Schur
-complement on the inverse depths) on it: compile time apart, then the median of
-``--repeats`` warm solves.  Also the time of one linearization and one damped
-solve.  Prints a Markdown table.
+Builds a real window by running the estimator over the standard simulated sequence
+until the window has slid a few times (``build_window``; the window is the one that
+entered the last solve, with its IMU-predicted newest frame and the marginalization
+prior), then prints four Markdown tables:
+
+1. **jaxvio timings**: compile time of ``solve_window`` (once per capacity), the median
+   of ``--repeats`` warm solves (``--iterations`` LM iterations, all tolerances 0 so
+   exactly that many), per iteration; one linearization, one damped solve (Schur
+   complement on the inverse depths + dense Cholesky of the 165x165 reduced system +
+   back-substitution), the marginalization of the oldest frame.
+2. **Where the time goes in one LM iteration**: separately jitted pieces, each the
+   median of ``--repeats`` runs (``block_until_ready``): residuals (IMU, visual,
+   prior), Jacobians (IMU and visual, analytic, vmapped; the prior's ``jacfwd``),
+   assembly (robust weighting and scatter-add into H_pp / H_pl / h_ll / b; a copy of
+   the scatter code of ``WindowProblem.linearize``, fed with precomputed residuals and
+   Jacobians), Schur reduction (``system.reduced(D)``), Cholesky of S, back-substitution,
+   the trial cost ``F(x ⊞ δ)``.  An LM iteration is one damped solve + one trial cost,
+   plus a re-linearization when the step is accepted, so the linearization rows are
+   weighted by ``(1 + accepted steps) / iterations`` (the solve linearizes once before
+   its loop).  "rest" = measured iteration time − sum of the rows (loop and cond
+   overhead, LM bookkeeping, the fusion XLA does across pieces that are timed apart;
+   it can be negative).  Each row also gets its XLA FLOP count.
+3. **FLOPs**: XLA's ``cost_analysis()['flops']`` of one linearization, one damped solve
+   and one trial cost, the GFLOP/s they achieve, against a rough machine peak measured
+   with a ``--peak-n`` square float64 matmul in XLA (``2 n³`` flops).
+4. **GTSAM peer** (``scripts/gtsam_window.py``, pip ``gtsam``): the same window as a
+   GTSAM factor graph (Pose3 + velocity + ConstantBias per keyframe, a Point3 per
+   landmark, CombinedImuFactor from the same raw IMU samples and noise densities,
+   GenericProjectionFactorCal3_S2 on the normalized plane with Cauchy(1), sigma
+   1.5/460, body_P_sensor = T_bc), LevenbergMarquardtOptimizer with 10 iterations,
+   default tolerances and all tolerances 0.  Two variants: gauge priors on the first
+   frame (not the information of jaxvio's marginalization prior) and jaxvio's dense
+   marginalization prior as one LinearContainerFactor.  Graph build and ``optimize()``
+   timed apart (median of ``--gtsam-repeats``); initial and final errors; ratios
+   GTSAM / jaxvio per solve and per iteration.  The costs are not claimed equal (3-D
+   points instead of inverse depths, host observations as factors, GTSAM's own
+   preintegration and retractions, LM variants differ); the variables, factor types and
+   iteration counts are the same, which is what the timing compares.
 """
 
 from __future__ import annotations
@@ -28,6 +62,9 @@ class _Recording(SlidingWindowEstimator):
 
     def _solve(self):
         self.last_input = (self.state(), self.window_data())
+        # raw IMU samples of each slot pair as they entered the solve (the slide after the
+        # last solve shifts or joins ``self.segments``)
+        self.last_segments = list(self.segments)
         super()._solve()
 
 
@@ -45,55 +82,3 @@ def build_window(n_random=114, seed=0):
     return est, seq
 
 
-def timed(f, repeats):
-    jax.block_until_ready(f())
-    ts = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(f())
-        ts.append(time.perf_counter() - t0)
-    return float(np.median(ts))
-
-
-def main():
-    ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--iterations", type=int, default=10)
-    ap.add_argument("--repeats", type=int, default=20)
-    a = ap.parse_args()
-    est, _ = build_window()
-    (x, d), prob = est.last_input, est.problem
-    n_frames = int(np.asarray(d.frame_mask).sum())
-    _, act = prob.visual_residuals(x, d)
-    n_vis = int(np.asarray(act).sum())
-    n_lm = int(np.asarray(d.lm_mask).sum())
-    tol = window_tolerances(0.0, 0.0, 0.0)  # exactly --iterations iterations
-
-    # compile time: a fresh compilation of the jitted solve (the estimator compiled its own already)
-    jax.clear_caches()
-    t0 = time.perf_counter()
-    _solve_window.lower(prob, x, d, a.iterations, tol).compile()
-    t_compile = time.perf_counter() - t0
-    t_solve = timed(lambda: solve_window(prob, x, d, max_iterations=a.iterations, tol=tol), a.repeats)
-    lin = jax.jit(prob.linearize)
-    t_lin = timed(lambda: lin(x, d), a.repeats)
-    sys_, _ = lin(x, d)
-    solve = jax.jit(lambda s, D: s.solve(D))
-    D = 1e-4 * np.asarray(sys_.diag())
-    t_lsolve = timed(lambda: solve(sys_, D), a.repeats)
-    t_marg = timed(lambda: marginalize_oldest(prob, x, d), a.repeats)
-    print(f"window: {n_frames} keyframes (capacity {est.F}), {n_lm} landmarks (capacity {est.M}), "
-          f"{n_vis} visual factors, {n_frames - 1} IMU factors; reduced system {15 * est.F}x{15 * est.F}\n")
-    print("| what | time |")
-    print("|---|---|")
-    print(f"| compile solve_window (once per capacity) | {t_compile:.2f} s |")
-    print(f"| window solve, {a.iterations} LM iterations | {1e3 * t_solve:.1f} ms |")
-    print(f"| per iteration | {1e3 * t_solve / a.iterations:.2f} ms |")
-    print(f"| one linearization (residuals, Jacobians, assembly) | {1e3 * t_lin:.2f} ms |")
-    print(f"| one damped solve (Schur + Cholesky + back-substitution) | {1e3 * t_lsolve:.2f} ms |")
-    print(f"| marginalization of the oldest frame | {1e3 * t_marg:.2f} ms |")
-    print(f"\nFor scale: VINS-Mono reports 50 ms per window optimization (Ceres, 8 dogleg iterations, i7-4790); "
-          f"device: {jax.devices()[0].device_kind}")
-
-
-if __name__ == "__main__":
-    main()

@@ -1,0 +1,156 @@
+"""Many windows in one call: ``vmap`` over a batch axis, optionally sharded over devices.
+
+B independent windows of the same capacity (Monte Carlo noise draws, parameter
+sweeps, several robots) are stacked along a new leading axis and solved by one
+compiled, vmapped LM loop::
+
+    xs, ds = stack([x_1, ..., x_B]), stack([d_1, ..., d_B])
+    res = solve_windows(problem, xs, ds)           # res.x.poses: (B, F, 7), res.cost: (B,)
+
+Each window keeps its own damping, iteration count and status; a window that has
+converged is frozen while the others go on (``vmap`` of ``lax.while_loop``), so the
+results equal those of solving the windows one by one.
+
+Several devices (GPUs, TPUs, or CPU host devices): put the stacked inputs on a
+``jax.sharding.Mesh`` along the batch axis and call the same function; XLA runs each
+device's share of the batch where its data lives::
+
+    mesh = jax.sharding.Mesh(np.array(jax.devices()), ("batch",))
+    xs, ds = shard_batch((xs, ds), mesh)           # B must be a multiple of the device count
+    res = solve_windows(problem, xs, ds, mesh=mesh)
+
+On one machine with a single CPU, ``XLA_FLAGS=--xla_force_host_platform_device_count=4``
+(set before importing jax) simulates four devices; that is how the tests check that
+a sharded solve equals the single-device one.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from functools import partial
+
+import jax
+import numpy as np
+
+from .problem import WindowData, WindowProblem, WindowState, check_window
+from .solver import Tolerances
+from .solver import lm as _lm
+from .solver.damping import get as _strategy
+from .window import window_tolerances
+
+
+def stack(trees):
+    """Stack a list of pytrees of identical structure and shapes along a new axis 0."""
+    return jax.tree_util.tree_map(lambda *a: np.stack([np.asarray(v) for v in a]), *trees)
+
+
+def unstack(tree, i):
+    """Element ``i`` of a stacked pytree."""
+    return jax.tree_util.tree_map(lambda a: a[i], tree)
+
+
+def batch_size(tree) -> int:
+    sizes = {np.shape(a)[0] for a in jax.tree_util.tree_leaves(tree)}
+    if len(sizes) != 1:
+        raise ValueError(f"batch: every leaf needs the same leading (batch) size, got sizes {sorted(sizes)}")
+    return sizes.pop()
+
+
+def _vmapped(problem, max_iterations, tol):
+    def one(x, d):
+        return _lm.solve(problem, x, d, tol, strategy=_strategy("nielsen"), max_iterations=max_iterations)
+
+    return jax.vmap(one)
+
+
+@partial(jax.jit, static_argnames=("problem", "max_iterations"))
+def _solve_batch(problem: WindowProblem, xs: WindowState, ds: WindowData, max_iterations: int, tol: Tolerances):
+    return _vmapped(problem, max_iterations, tol)(xs, ds)
+
+
+@partial(jax.jit, static_argnames=("problem", "max_iterations", "mesh", "axis", "per_device"))
+def _solve_sharded(problem, xs, ds, max_iterations, tol, mesh, axis, per_device):
+    # shard_map: every device runs its own loops over its share of the batch, with no
+    # cross-device traffic (a plain jit of the vmapped loop would all-reduce the "any
+    # window still running" test at every iteration).
+    from jax.sharding import PartitionSpec as P
+
+    def local(x, d, t):
+        if per_device == "vmap":
+            return _vmapped(problem, max_iterations, t)(x, d)
+        return jax.lax.map(lambda xd: _lm.solve(problem, xd[0], xd[1], t, strategy=_strategy("nielsen"),
+                                                max_iterations=max_iterations), (x, d))
+
+    f = jax.shard_map(local, mesh=mesh, in_specs=(P(axis), P(axis), P()), out_specs=P(axis), check_vma=False)
+    return f(xs, ds, tol)
+
+
+def solve_windows(problem: WindowProblem, xs: WindowState, ds: WindowData, max_iterations: int = 10,
+                  tol: Tolerances | None = None, *, check: bool = True, mesh=None, axis: str = "batch",
+                  per_device: str = "map"):
+    """Solve B stacked windows (leading axis of every leaf) in one compiled call.
+
+    Same loop and options as :func:`jaxvio.window.solve_window`; returns a
+    :class:`jaxvio.solver.Result` whose leaves carry the batch axis.  ``check``
+    validates every window (:func:`jaxvio.problem.check_window`) first.  Compiled once
+    per (problem, capacity, B, max_iterations): new data of the same shapes reuses it.
+
+    ``mesh``: a ``jax.sharding.Mesh`` with axis ``axis``; the batch is split over its
+    devices (B must be a multiple of their number) and each device solves its share
+    independently.  Inputs already placed with :func:`shard_batch` stay where they are.
+    ``per_device``: ``"map"`` (default) solves a device's windows one after the other
+    (``lax.map``); ``"vmap"`` batches them, which is what a GPU wants.  On forced
+    multi-device CPU (jax 0.10.2) a vmapped loop with more than one window per device
+    did not return (no result after 150 s, where one device takes 10 s), so ``"map"``
+    is the default and the one the tests check.
+    """
+    B = batch_size((xs, ds))
+    if check:
+        hx, hd = jax.tree_util.tree_map(np.asarray, (xs, ds))  # host copies (inputs may be sharded)
+        for i in range(B):
+            try:
+                check_window(unstack(hx, i), unstack(hd, i))
+            except ValueError as e:
+                raise ValueError(f"batch element {i}: {e}") from None
+    tol = window_tolerances() if tol is None else tol
+    if mesh is None:
+        return _solve_batch(problem, xs, ds, max_iterations, tol)
+    if B % mesh.shape[axis]:
+        raise ValueError(f"solve_windows: batch size {B} is not a multiple of the {mesh.shape[axis]} devices "
+                         f"on mesh axis {axis!r}")
+    if per_device not in ("map", "vmap"):
+        raise ValueError(f"solve_windows: per_device must be 'map' or 'vmap', got {per_device!r}")
+    return _solve_sharded(problem, xs, ds, max_iterations, tol, mesh, axis, per_device)
+
+
+def shard_batch(tree, mesh, axis: str = "batch"):
+    """Place every leaf of ``tree`` on ``mesh``, split along its leading (batch) axis."""
+    from jax.sharding import NamedSharding, PartitionSpec
+
+    n = mesh.shape[axis]
+    B = batch_size(tree)
+    if B % n:
+        raise ValueError(f"shard_batch: batch size {B} is not a multiple of the {n} devices on mesh axis {axis!r}")
+    return jax.tree_util.tree_map(
+        lambda a: jax.device_put(a, NamedSharding(mesh, PartitionSpec(axis, *([None] * (np.ndim(a) - 1))))), tree)
+
+
+def perturbed_copies(x: WindowState, d: WindowData, B: int, *, pixel_sigma: float = 1.0 / 460.0,
+                     pose_sigma: float = 0.01, seed: int = 0):
+    """``B`` variants of one window for Monte Carlo studies and benchmarks: fresh pixel
+    noise (``pixel_sigma`` on the normalized plane) on every used observation and a
+    perturbed initial position of every live frame (``pose_sigma`` [m]).  Same
+    capacity, different data.  Returns stacked ``(xs, ds)``."""
+    rng = np.random.default_rng(seed)
+    obs = np.asarray(d.obs_uv)
+    used = np.asarray(d.obs_mask)[..., None]
+    live = np.asarray(d.frame_mask)[:, None]
+    host = np.asarray(d.host)
+    xs, ds = [], []
+    for _ in range(B):
+        uv = obs + np.where(used, rng.normal(scale=pixel_sigma, size=obs.shape), 0.0)
+        poses = np.array(x.poses)
+        poses[:, :3] += np.where(live, rng.normal(scale=pose_sigma, size=(poses.shape[0], 3)), 0.0)
+        xs.append(WindowState(poses, np.asarray(x.speed_bias), np.asarray(x.inv_depth)))
+        ds.append(dataclasses.replace(d, obs_uv=uv, uv_host=uv[np.arange(uv.shape[0]), host]))
+    return stack(xs), stack(ds)

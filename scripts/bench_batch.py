@@ -1,0 +1,80 @@
+"""Benchmark: many windows in one vmapped, jitted call (``jaxvio.batch.solve_windows``).
+
+    python scripts/bench_batch.py [--batches 1 4 16 64 256 1024] [--iterations 10] [--repeats 3]
+                                  [--plot docs/batch_throughput.png]
+
+The window is the one of ``scripts/bench_window.py`` (11 keyframes, ~140 landmarks,
+~1300 visual factors), copied B times with fresh pixel noise and perturbed start
+positions (:func:`jaxvio.batch.perturbed_copies`).  For each B: the compile time (once
+per B), the median wall time of a batched solve (exactly ``--iterations`` LM
+iterations: tolerances 0), windows per second, and the ratio to solving the same B
+windows one by one with ``solve_window`` in a Python loop (measured at B = 1, scaled).
+Prints a Markdown table; ``--plot`` writes windows/s against B.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # see notebooks/03
+
+import jax  # noqa: E402
+import numpy as np  # noqa: E402
+
+import jaxvio  # noqa: E402,F401
+from jaxvio import batch, plotting  # noqa: E402
+from jaxvio.window import solve_window, window_tolerances  # noqa: E402
+
+from bench_window import build_window  # noqa: E402
+
+
+def median_time(f, repeats):
+    ts = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(f())
+        ts.append(time.perf_counter() - t0)
+    return float(np.median(ts))
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--batches", type=int, nargs="+", default=[1, 4, 16, 64, 256, 1024])
+    ap.add_argument("--iterations", type=int, default=10)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--plot", default=None)
+    a = ap.parse_args()
+    est, _ = build_window()
+    (x, d), prob = est.last_input, est.problem
+    tol = window_tolerances(0.0, 0.0, 0.0)
+    one = lambda: solve_window(prob, x, d, max_iterations=a.iterations, tol=tol, check=False)  # noqa: E731
+    jax.block_until_ready(one())
+    t_one = median_time(one, max(a.repeats, 5))
+    print(f"device: {jax.devices()[0].device_kind} x {jax.device_count()}; {a.iterations} LM iterations per window; "
+          f"one window alone: {1e3 * t_one:.1f} ms\n")
+    print("| B | compile [s] | batched solve [ms] | per window [ms] | windows/s | speed-up vs one by one |")
+    print("|---:|---:|---:|---:|---:|---:|")
+    rows = []
+    for B in a.batches:
+        xs, ds = batch.perturbed_copies(x, d, B, seed=B)
+        xs, ds = jax.device_put((xs, ds))
+        t0 = time.perf_counter()
+        jax.block_until_ready(batch.solve_windows(prob, xs, ds, a.iterations, tol, check=False))
+        t_first = time.perf_counter() - t0
+        t = median_time(lambda: batch.solve_windows(prob, xs, ds, a.iterations, tol, check=False), a.repeats)
+        rows.append((B, B / t))
+        print(f"| {B} | {max(t_first - t, 0.0):.1f} | {1e3 * t:.1f} | {1e3 * t / B:.2f} | {B / t:.0f} | "
+              f"{B * t_one / t:.2f}x |", flush=True)
+    if a.plot:
+        Bs, wps = np.array(rows).T
+        path = plotting.line_plot(a.plot, {"jaxvio.batch.solve_windows": (np.log2(Bs), wps),
+                                           "one by one (solve_window loop)": (np.log2(Bs), np.full_like(wps, 1 / t_one))},
+                                  title="Window solves per second vs batch size", xlabel="log2 B",
+                                  ylabel="windows / s")
+        print(f"\nplot: {path}")
+
+
+if __name__ == "__main__":
+    main()
