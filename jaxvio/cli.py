@@ -66,6 +66,7 @@ def _bench(args) -> int:
         print(f"error: benchmark script {script} not found (benchmarks run from a source checkout)", file=sys.stderr)
         return 2
     sys.argv = [str(script)]
+    sys.path.insert(0, str(script.parent))  # scripts import each other (bench_batch uses bench_window)
     runpy.run_path(str(script), run_name="__main__")
     return 0
 
@@ -94,7 +95,8 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--seed", type=int, default=0)
     c.set_defaults(func=_check)
     b = sub.add_parser("bench", help="run a benchmark script from scripts/ (source checkout)")
-    b.add_argument("which", choices=["nist"], help="which benchmark")
+    b.add_argument("which", choices=["nist", "curve", "imu", "window", "batch", "bal"],
+                   help="which benchmark (scripts/bench_<which>.py; GTSAM / scipy peers need the bench extra)")
     b.set_defaults(func=_bench)
     return p
 
