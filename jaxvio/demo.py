@@ -56,13 +56,16 @@ def run_simulated(*, duration: float = 20.0, keyframe_every: int = 1, config: Wi
     P = np.array([f.pose for f in est.online])
     ref = gt[frames]
     dr = dead_reckoning(seq, frames, gt[0], seq.speed_bias(0))
+    span = float(seq.t_cam[frames[-1]] - seq.t_cam[frames[0]])
+    delta = 1.0 if span >= 2.0 else round(span / 2.0, 3)  # RPE over 1 s; half the run when it is short
     out = dict(
         seq=seq, frames=frames, estimate=P, reference=ref, dead_reckoning=dr, estimator=est,
         frame_times=np.array(times),
         ate_se3=_eval.ate(P, ref, align="se3"), ate_4dof=_eval.ate(P, ref, align="4dof"),
-        rpe=_eval.rpe(P, ref, delta=1.0, unit="seconds", t=seq.t_cam[frames]),
+        rpe_delta=delta,
+        rpe=_eval.rpe(P, ref, delta=delta, unit="seconds", t=seq.t_cam[frames]),
         dr_ate_se3=_eval.ate(dr, ref, align="se3"), dr_ate_4dof=_eval.ate(dr, ref, align="4dof"),
-        dr_rpe=_eval.rpe(dr, ref, delta=1.0, unit="seconds", t=seq.t_cam[frames]),
+        dr_rpe=_eval.rpe(dr, ref, delta=delta, unit="seconds", t=seq.t_cam[frames]),
     )
     return out
 
@@ -90,8 +93,9 @@ def report(result, echo=print) -> None:
          f"landmarks removed by the reprojection gate: {est.n_outliers_removed}")
     echo("initialization: first ground-truth state (pose, velocity, biases); alignment for ATE: 4-DoF "
          "(translation + yaw, the unobservable directions of VIO) and SE(3)")
-    echo("| trajectory | ATE RMSE SE(3) [m] | ATE RMSE 4-DoF [m] | ATE max 4-DoF [m] | RPE 1 s trans. RMSE [m] | "
-         "RPE 1 s rot. RMSE [deg] |")
+    d = f"{result['rpe_delta']:g} s"
+    echo(f"| trajectory | ATE RMSE SE(3) [m] | ATE RMSE 4-DoF [m] | ATE max 4-DoF [m] | RPE {d} trans. RMSE [m] | "
+         f"RPE {d} rot. RMSE [deg] |")
     echo("|---|---|---|---|---|---|")
     for name, a, a4, r in (("jaxvio VIO", result["ate_se3"], result["ate_4dof"], result["rpe"]),
                            ("IMU dead reckoning", result["dr_ate_se3"], result["dr_ate_4dof"], result["dr_rpe"])):
@@ -100,10 +104,12 @@ def report(result, echo=print) -> None:
     echo(f"VIO is {ratio:.0f}x better than dead reckoning (ATE RMSE, 4-DoF alignment: translation + yaw).")
     iters = np.array(est.solve_iterations)
     st = np.array(est.solve_times)
-    warm = st[est.F:]  # after the first full window (solve, marginalization and frame drop compiled)
+    # after the first full window (solve, marginalization and frame drop compiled); short runs: after the first
+    warm = st[est.F:] if st.size > est.F else (st[1:] if st.size > 1 else st)
+    ft_warm = ft[est.F:] if ft.size > est.F else ft
     echo(f"window solve after compilation: median {1e3 * np.median(warm):.1f} ms, 90th percentile "
          f"{1e3 * np.percentile(warm, 90):.1f} ms ({np.median(iters):.0f} LM iterations, Schur complement on the "
-         f"inverse depths); whole frame incl. marginalization and bookkeeping: median {1e3 * np.median(ft[est.F:]):.1f} ms")
+         f"inverse depths); whole frame incl. marginalization and bookkeeping: median {1e3 * np.median(ft_warm):.1f} ms")
     echo(f"compile time: window solve {st[0] - np.median(warm):.1f} s (first solve minus a warm one); "
-         f"slowest later frame {ft[1:].max():.1f} s (first marginalization / frame drop; each new IMU "
+         f"slowest later frame {ft[1:].max(initial=0.0):.1f} s (first marginalization / frame drop; each new IMU "
          f"segment length bucket compiles the preintegration once)")

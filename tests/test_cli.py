@@ -46,6 +46,14 @@ def test_demo_runs_vio_and_reports_accuracy_timing_and_plot(tmp_path):
     assert Path(plot).exists() and Path(plot).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+@pytest.mark.slow
+def test_demo_on_a_short_sequence_reports_rpe_over_half_of_it(tmp_path):
+    r = run_cli("demo", "--duration", "0.3", "--out", str(tmp_path / "out"))
+    assert r.returncode == 0, r.stderr
+    assert "RPE 0.15 s trans." in r.stdout and "| jaxvio VIO |" in r.stdout
+    assert "nan" not in r.stdout
+
+
 def test_demo_rejects_bad_duration():
     r = run_cli("demo", "--duration", "-1")
     assert r.returncode == 2 and "--duration must be positive" in r.stderr
