@@ -180,8 +180,9 @@ class WindowProblem:
     ``robust_mode``: ``"first_order"`` (``W = ρ'I``, default) or ``"triggs"``
     (:func:`jaxvio.robust.weigh`).  Cauchy has ``ρ'' < 0`` everywhere; Ceres then
     weights first-order too (its ``Corrector`` drops the second-order term when
-    ``ρ'' ≤ 0``).  With the clipped Triggs model, Gauss-Newton steps from a warm start
-    are rejected here (about a third of the 1-px residuals lie where ``ρ' + 2ρ''s < 0``).
+    ``ρ'' ≤ 0``).  The clipped Triggs model is flat along ``f`` wherever
+    ``ρ' + 2ρ''s < 0`` (about half of the visual residuals of a window here), so
+    near-Gauss-Newton steps from a warm start (small ``τ``) are rejected.
     """
 
     kernel: object = _robust.Cauchy(1.0)

@@ -52,8 +52,9 @@ class WindowConfig:
     max_iterations: int = 10  # LM iterations per window solve
     vis_sqrt_info: float = 460.0 / 1.5  # focal / 1.5 px, as VINS-Mono
     kernel: object = _robust.Cauchy(1.0)
-    # Cauchy's rho'' < 0 everywhere: Ceres then weights first-order (J~ = sqrt(rho') J); the
-    # clipped Triggs model makes Gauss-Newton steps fail here (notebook 03, section 5)
+    # Cauchy's rho'' < 0 everywhere: Ceres then weights first-order (J~ = sqrt(rho') J). With
+    # the clipped Triggs model near-Gauss-Newton steps (small tau) are rejected; first-order
+    # with tau = 1e-12 takes ~90 % of the decrease in its first iteration (notebook 03, section 5)
     robust_mode: str = _robust.FIRST_ORDER
     tau: float = 1e-12  # mu0 = tau max diag H; diag H holds the stiff gauge prior and bias random walks
     jacobians: str = "analytic"
