@@ -27,16 +27,7 @@ import jaxvio  # noqa: E402,F401
 from jaxvio import batch, plotting  # noqa: E402
 from jaxvio.window import solve_window, window_tolerances  # noqa: E402
 
-from bench_window import build_window  # noqa: E402
-
-
-def median_time(f, repeats):
-    ts = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(f())
-        ts.append(time.perf_counter() - t0)
-    return float(np.median(ts))
+from bench_window import build_window, timed  # noqa: E402
 
 
 def main():
@@ -50,8 +41,7 @@ def main():
     (x, d), prob = est.last_input, est.problem
     tol = window_tolerances(0.0, 0.0, 0.0)
     one = lambda: solve_window(prob, x, d, max_iterations=a.iterations, tol=tol, check=False)  # noqa: E731
-    jax.block_until_ready(one())
-    t_one = median_time(one, max(a.repeats, 5))
+    t_one = timed(one, max(a.repeats, 5))
     print(f"device: {jax.devices()[0].device_kind} x {jax.device_count()}; {a.iterations} LM iterations per window; "
           f"one window alone: {1e3 * t_one:.1f} ms\n")
     print("| B | compile [s] | batched solve [ms] | per window [ms] | windows/s | speed-up vs one by one |")
@@ -63,7 +53,7 @@ def main():
         t0 = time.perf_counter()
         jax.block_until_ready(batch.solve_windows(prob, xs, ds, a.iterations, tol, check=False))
         t_first = time.perf_counter() - t0
-        t = median_time(lambda: batch.solve_windows(prob, xs, ds, a.iterations, tol, check=False), a.repeats)
+        t = timed(lambda: batch.solve_windows(prob, xs, ds, a.iterations, tol, check=False), a.repeats, warm=False)
         rows.append((B, B / t))
         print(f"| {B} | {max(t_first - t, 0.0):.1f} | {1e3 * t:.1f} | {1e3 * t / B:.2f} | {B / t:.0f} | "
               f"{B * t_one / t:.2f}x |", flush=True)

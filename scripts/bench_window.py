@@ -92,8 +92,10 @@ def build_window(n_random=114, seed=0):
     return est, seq
 
 
-def timed(f, repeats):
-    jax.block_until_ready(f())
+def timed(f, repeats, warm=True):
+    """Median wall time of ``f()`` over ``repeats`` calls (after one warm-up call if ``warm``)."""
+    if warm:
+        jax.block_until_ready(f())
     ts = []
     for _ in range(repeats):
         t0 = time.perf_counter()
