@@ -294,8 +294,24 @@ class WindowProblem:
         f = analytic if self.jacobians == "analytic" else autodiff
         return data.vis_sqrt_info * jax.vmap(f)(host, target, lm, uv_j)
 
+    def prior_jacobian(self, x: WindowState, data: WindowData):
+        """``(15F, 15F)`` Jacobian of the prior residual w.r.t. the frame tangents (``jax.jacfwd``)."""
+        n_p, M = FRAME_DIM * x.poses.shape[0], x.inv_depth.shape[0]
+        return jax.jacfwd(lambda d: self.prior_residual(self.retract(x, jnp.concatenate([d, jnp.zeros(M)])), data))(
+            jnp.zeros(n_p))
+
     # ---- assembly -----------------------------------------------------------------------
     def linearize(self, x: WindowState, data: WindowData):
+        """``(SchurSystem, cost)`` at ``x``: every factor's residual and Jacobian, then :meth:`assemble`."""
+        host, target, lm, _ = self._visual_inputs(x, data)
+        r_vis, active = self.visual_residuals(x, data)
+        return self.assemble(
+            x, data, self.imu_residuals(x, data), self._imu_jacobians(x, data), r_vis, active,
+            self._visual_jacobians(x, data, host, target, lm), self.prior_residual(x, data),
+            self.prior_jacobian(x, data))
+
+    def assemble(self, x, data, r_imu, J_imu, r_vis, active, J_vis, r_pr, J_pr):
+        """Scatter whitened residuals and Jacobians into the block normal equations."""
         F, M = x.poses.shape[0], x.inv_depth.shape[0]
         n_p = FRAME_DIM * F
         H_pp = jnp.zeros((n_p, n_p))
@@ -305,16 +321,12 @@ class WindowProblem:
         b_l = jnp.zeros(M)
 
         # IMU: slots k, k+1 occupy the contiguous indices 15k … 15k+29
-        r_imu = self.imu_residuals(x, data)
-        J_imu = self._imu_jacobians(x, data)
         idx = FRAME_DIM * jnp.arange(F - 1)[:, None] + jnp.arange(2 * FRAME_DIM)[None, :]
         H_pp = H_pp.at[idx[:, :, None], idx[:, None, :]].add(jnp.einsum("kri,krj->kij", J_imu, J_imu))
         b_p = b_p.at[idx].add(-jnp.einsum("kri,kr->ki", J_imu, r_imu))
 
         # visual: robust-weighted, scattered into the pose, cross and landmark blocks
         host, target, lm, _ = self._visual_inputs(x, data)
-        r_vis, active = self.visual_residuals(x, data)
-        J_vis = self._visual_jacobians(x, data, host, target, lm)
         J_vis = jnp.where(active[:, None, None], J_vis, 0.0)
         rho, Jt, rf = jax.vmap(lambda f, J: _robust.weigh(self.kernel, f, J, self.robust_mode))(r_vis, J_vis)
         six = jnp.arange(6)
@@ -327,9 +339,6 @@ class WindowProblem:
         b_l = b_l.at[lm].add(-jnp.einsum("kr,kr->k", J_vis[:, :, 12], rf))
 
         # prior
-        r_pr = self.prior_residual(x, data)
-        J_pr = jax.jacfwd(lambda d: self.prior_residual(self.retract(x, jnp.concatenate([d, jnp.zeros(M)])), data))(
-            jnp.zeros(n_p))
         H_pp = H_pp + J_pr.T @ J_pr
         b_p = b_p - J_pr.T @ r_pr
 

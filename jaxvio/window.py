@@ -178,9 +178,7 @@ _sqrt_information = jax.jit(_imu.sqrt_information)
 @partial(jax.jit, static_argnames=("problem",))
 def _prior_normal_equations(problem: WindowProblem, x: WindowState, data: WindowData):
     """``H = JᵀJ``, ``b = −Jᵀr`` of the prior alone, over the frame tangents."""
-    n = FRAME_DIM * x.poses.shape[0]
-    zl = jnp.zeros(x.inv_depth.shape[0])
-    J = jax.jacfwd(lambda d: problem.prior_residual(problem.retract(x, jnp.concatenate([d, zl])), data))(jnp.zeros(n))
+    J = problem.prior_jacobian(x, data)
     r = problem.prior_residual(x, data)
     return J.T @ J, -J.T @ r
 

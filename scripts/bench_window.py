@@ -16,9 +16,9 @@ prior), then prints four Markdown tables:
 2. **Where the time goes in one LM iteration**: separately jitted pieces, each the
    median of ``--repeats`` runs (``block_until_ready``): residuals (IMU, visual,
    prior), Jacobians (IMU and visual, analytic, vmapped; the prior's ``jacfwd``),
-   assembly (robust weighting and scatter-add into H_pp / H_pl / h_ll / b; a copy of
-   the scatter code of ``WindowProblem.linearize``, fed with precomputed residuals and
-   Jacobians), Schur reduction (``system.reduced(D)``), Cholesky of S, back-substitution,
+   assembly (robust weighting and scatter-add into H_pp / H_pl / h_ll / b:
+   ``WindowProblem.assemble``, the second half of ``linearize``, fed with precomputed
+   residuals and Jacobians), Schur reduction (``system.reduced(D)``), Cholesky of S, back-substitution,
    the trial cost ``F(x ⊞ δ)``.  An LM iteration is one damped solve + one trial cost,
    plus a re-linearization when the step is accepted, so the linearization rows are
    weighted by ``(1 + accepted steps) / iterations`` (the solve linearizes once before
@@ -57,9 +57,8 @@ import jax.numpy as jnp
 from jax.scipy.linalg import cho_solve
 
 import jaxvio  # noqa: F401
-from jaxvio import robust as _robust
 from jaxvio import sim
-from jaxvio.problem import FRAME_DIM, SchurSystem
+from jaxvio.problem import FRAME_DIM
 from jaxvio.window import (SlidingWindowEstimator, WindowConfig, _solve_window, marginalize_oldest, solve_window,
                            window_tolerances)
 
@@ -128,38 +127,6 @@ def iteration_pieces(prob, x, d):
         host, target, lm, _ = prob._visual_inputs(x, d)
         return prob._visual_jacobians(x, d, host, target, lm)
 
-    def jac_prior(x, d):
-        n_p, M = FRAME_DIM * x.poses.shape[0], x.inv_depth.shape[0]
-        return jax.jacfwd(lambda dd: prob.prior_residual(prob.retract(x, jnp.concatenate([dd, jnp.zeros(M)])), d))(
-            jnp.zeros(n_p))
-
-    def assemble(x, d, r_imu, J_imu, r_vis, active, J_vis, r_pr, J_pr):
-        # the scatter of WindowProblem.linearize, fed with precomputed residuals and Jacobians
-        F, M = x.poses.shape[0], x.inv_depth.shape[0]
-        n_p = FRAME_DIM * F
-        H_pp, H_pl, h_ll = jnp.zeros((n_p, n_p)), jnp.zeros((n_p, M)), jnp.zeros(M)
-        b_p, b_l = jnp.zeros(n_p), jnp.zeros(M)
-        idx = FRAME_DIM * jnp.arange(F - 1)[:, None] + jnp.arange(2 * FRAME_DIM)[None, :]
-        H_pp = H_pp.at[idx[:, :, None], idx[:, None, :]].add(jnp.einsum("kri,krj->kij", J_imu, J_imu))
-        b_p = b_p.at[idx].add(-jnp.einsum("kri,kr->ki", J_imu, r_imu))
-        host, target, lm, _ = prob._visual_inputs(x, d)
-        J_vis = jnp.where(active[:, None, None], J_vis, 0.0)
-        rho, Jt, rf = jax.vmap(lambda f, J: _robust.weigh(prob.kernel, f, J, prob.robust_mode))(r_vis, J_vis)
-        six = jnp.arange(6)
-        pidx = jnp.concatenate([FRAME_DIM * host[:, None] + six, FRAME_DIM * target[:, None] + six], axis=1)
-        Jp, Jl = Jt[:, :, :12], Jt[:, :, 12]
-        H_pp = H_pp.at[pidx[:, :, None], pidx[:, None, :]].add(jnp.einsum("kri,krj->kij", Jp, Jp))
-        H_pl = H_pl.at[pidx, lm[:, None]].add(jnp.einsum("kri,kr->ki", Jp, Jl))
-        h_ll = h_ll.at[lm].add(jnp.einsum("kr,kr->k", Jl, Jl))
-        b_p = b_p.at[pidx].add(-jnp.einsum("kri,kr->ki", J_vis[:, :, :12], rf))
-        b_l = b_l.at[lm].add(-jnp.einsum("kr,kr->k", J_vis[:, :, 12], rf))
-        H_pp = H_pp + J_pr.T @ J_pr
-        b_p = b_p - J_pr.T @ r_pr
-        H_pp = H_pp + jnp.diag(jnp.where(jnp.repeat(~d.frame_mask, FRAME_DIM), 1.0, 0.0))
-        h_ll = jnp.where(h_ll > 0, h_ll, 1.0)
-        cost = 0.5 * (jnp.dot(r_pr, r_pr) + jnp.sum(r_imu**2) + jnp.sum(jnp.where(active, rho, 0.0)))
-        return SchurSystem(H_pp, H_pl, h_ll, jnp.concatenate([b_p, b_l])), cost
-
     def reduce(s, D):
         return s.reduced(D)
 
@@ -170,8 +137,9 @@ def iteration_pieces(prob, x, d):
     def trial_cost(x, d, dx):
         return prob.cost(prob.retract(x, dx), d)
 
-    j = {k: jax.jit(f) for k, f in dict(residuals=residuals, jac_imu=jac_imu, jac_vis=jac_vis, jac_prior=jac_prior,
-                                       assemble=assemble, reduce=reduce, chol=jnp.linalg.cholesky,
+    j = {k: jax.jit(f) for k, f in dict(residuals=residuals, jac_imu=jac_imu, jac_vis=jac_vis,
+                                       jac_prior=prob.prior_jacobian, assemble=prob.assemble, reduce=reduce,
+                                       chol=jnp.linalg.cholesky,
                                        back=back_substitute, trial=trial_cost).items()}
     (r_imu, (r_vis, active), r_pr) = j["residuals"](x, d)
     asm_args = (x, d, r_imu, j["jac_imu"](x, d), r_vis, active, j["jac_vis"](x, d), r_pr, j["jac_prior"](x, d))
