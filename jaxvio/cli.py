@@ -30,7 +30,7 @@ def _demo(args) -> int:
     if not args.duration > 0:
         raise ValueError(f"--duration must be positive, got {args.duration}")
     t0 = time.perf_counter()
-    cfg = WindowConfig(max_iterations=args.iterations)
+    cfg = WindowConfig() if args.iterations is None else WindowConfig(max_iterations=args.iterations)
     print(f"jaxvio demo: sliding-window VIO on the standard simulated sequence ({args.duration:g} s, "
           f"seed {args.seed}, default noise: 1 px, course IMU densities), window {cfg.window_size} + 1 keyframes")
     r = demo.run_simulated(duration=args.duration, seed=args.seed, config=cfg, progress=_progress())
@@ -71,12 +71,6 @@ def _bench(args) -> int:
     return 0
 
 
-def _default_iterations() -> int:
-    from .window import WindowConfig
-
-    return WindowConfig().max_iterations
-
-
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="jaxvio", description="jaxvio: a JAX back end for visual-inertial odometry")
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
@@ -84,8 +78,8 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--out", default="jaxvio_out", help="output folder for the plot (default: jaxvio_out)")
     d.add_argument("--seed", type=int, default=0, help="noise and landmark seed of the sequence (default 0)")
     d.add_argument("--duration", type=float, default=20.0, help="sequence length [s] (default 20)")
-    d.add_argument("--iterations", type=int, default=_default_iterations(),
-                   help="LM iterations per window solve (default %(default)s)")
+    d.add_argument("--iterations", type=int, default=None,
+                   help="LM iterations per window solve (default: WindowConfig's, 10)")
     d.set_defaults(func=_demo)
     f = sub.add_parser("fit", help="the curve-fitting homework: every solver and damping strategy")
     f.add_argument("--out", default="jaxvio_out")
