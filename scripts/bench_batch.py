@@ -18,7 +18,7 @@ import argparse
 import os
 import time
 
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # see notebooks/03
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # see notebooks/04
 
 import jax  # noqa: E402
 import numpy as np  # noqa: E402

@@ -16,7 +16,7 @@ import argparse
 import os
 import time
 
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # see notebooks/03: BLAS threads fight XLA's on small CPUs
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # see notebooks/04: BLAS threads fight XLA's on small CPUs
 
 import numpy as np  # noqa: E402
 
