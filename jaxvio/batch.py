@@ -32,7 +32,7 @@ from functools import partial
 import jax
 import numpy as np
 
-from .problem import WindowData, WindowProblem, WindowState, check_window
+from .problem import WindowData, WindowProblem, WindowState, check_window, with_prior_gram
 from .solver import Tolerances
 from .solver import lm as _lm
 from .solver.damping import get as _strategy
@@ -58,7 +58,8 @@ def batch_size(tree) -> int:
 
 def _vmapped(problem, max_iterations, tol):
     def one(x, d):
-        return _lm.solve(problem, x, d, tol, strategy=_strategy("nielsen"), max_iterations=max_iterations)
+        return _lm.solve(problem, x, with_prior_gram(d), tol, strategy=_strategy("nielsen"),
+                         max_iterations=max_iterations)
 
     return jax.vmap(one)
 
@@ -78,8 +79,8 @@ def _solve_sharded(problem, xs, ds, max_iterations, tol, mesh, axis, per_device)
     def local(x, d, t):
         if per_device == "vmap":
             return _vmapped(problem, max_iterations, t)(x, d)
-        return jax.lax.map(lambda xd: _lm.solve(problem, xd[0], xd[1], t, strategy=_strategy("nielsen"),
-                                                max_iterations=max_iterations), (x, d))
+        return jax.lax.map(lambda xd: _lm.solve(problem, xd[0], with_prior_gram(xd[1]), t,
+                                                strategy=_strategy("nielsen"), max_iterations=max_iterations), (x, d))
 
     f = jax.shard_map(local, mesh=mesh, in_specs=(P(axis), P(axis), P()), out_specs=P(axis), check_vma=False)
     return f(xs, ds, tol)

@@ -20,7 +20,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .manifold import EUCLIDEAN, Manifold
+from . import validate as _validate
+from .manifold import EUCLIDEAN, POSE, SO3, Manifold
 
 
 @dataclasses.dataclass(frozen=True)
@@ -85,6 +86,18 @@ def autodiff_jacobians(
     return out
 
 
+def _linearization_point(x, m: Manifold, name: str) -> np.ndarray:
+    """A float64 copy of one differentiated argument; its quaternion normalized (``SO3`` / ``POSE``)."""
+    a = _validate.as_float64_array(x, name)
+    if m.ambient is not None and a.size != m.ambient:
+        raise ValueError(f"{name} has {a.size} entries but manifold {m.name!r} expects {m.ambient}")
+    if m == SO3:
+        a = _validate.unit_quaternions(a, name, stacklevel=4)
+    elif m == POSE:
+        a[3:7] = _validate.unit_quaternions(a[3:7], f"{name} quaternion", stacklevel=4)
+    return a
+
+
 def check_jacobian(
     residual_fn: Callable,
     jacobian_fn: Callable,
@@ -105,14 +118,29 @@ def check_jacobian(
         all Euclidean).
       wrt: indices of the arguments differentiated (default: all).
       names: labels for the report.
+
+    Every differentiated argument is checked (``ValueError`` naming it): real and
+    finite, of the manifold's size, and a unit quaternion for ``SO3`` (and the
+    ``q`` part of a ``POSE``), normalized like :func:`jaxvio.validate.unit_quaternions`;
+    ``wrt`` must index distinct arguments and ``names`` label each of them.
     """
+    _validate.require_x64("check_jacobian")
     args = list(args)
     if manifolds is None:
         manifolds = [EUCLIDEAN] * len(args)
     if len(manifolds) != len(args):
         raise ValueError(f"manifolds has {len(manifolds)} entries for {len(args)} arguments")
-    wrt = list(range(len(args))) if wrt is None else list(wrt)
+    for i, m in enumerate(manifolds):
+        if not isinstance(m, Manifold):
+            raise ValueError(f"manifolds[{i}] must be a jaxvio.manifold.Manifold, got {type(m).__name__}")
+    wrt = list(range(len(args))) if wrt is None else [int(k) for k in _validate.indices(wrt, "wrt", len(args))]
+    if len(set(wrt)) != len(wrt):
+        raise ValueError(f"wrt lists an argument twice: {wrt}")
     names = [f"arg{k}" for k in wrt] if names is None else list(names)
+    if len(names) != len(wrt):
+        raise ValueError(f"names has {len(names)} labels for {len(wrt)} differentiated arguments (wrt)")
+    for k in wrt:
+        args[k] = _linearization_point(args[k], manifolds[k], names[wrt.index(k)])
     analytic = jacobian_fn(*args)
     if not isinstance(analytic, (tuple, list)):
         analytic = (analytic,)

@@ -43,6 +43,89 @@ def _demo(args) -> int:
     return 0
 
 
+def _simulate(args) -> int:
+    from pathlib import Path
+
+    from . import sim
+    from .datasets import sequence
+
+    if not args.duration > 0:
+        raise ValueError(f"--duration must be positive, got {args.duration}")
+    seq = sim.simulate(args.scenario, duration=args.duration, seed=args.seed)
+    mav0 = sequence.write_sequence(Path(args.out), seq)
+    print(f"jaxvio simulate: {args.scenario} scenario, {args.duration:g} s, seed {args.seed}: {len(seq.t_imu)} IMU "
+          f"samples at {seq.imu_rate:g} Hz, {seq.n_frames} frames at {seq.camera_rate:g} Hz, "
+          f"{len(seq.obs_frame)} feature observations of {seq.landmarks.shape[0]} landmarks")
+    print(f"written in the EuRoC ASL layout to {mav0} (imu0, state_groundtruth_estimate0, cam0, features, jaxvio.yaml)")
+    print(f"run the VIO on it with: jaxvio run {args.out}")
+    return 0
+
+
+def _start(text: str):
+    """``--start``: seconds, or ``motion``."""
+    if text == "motion":
+        return text
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of seconds or 'motion', got {text!r}") from None
+    return value
+
+
+def _run(args) -> int:
+    import json
+    from pathlib import Path
+
+    from . import demo, semireal
+    from .datasets import euroc, sequence
+    from .window import WindowConfig
+
+    if args.duration is not None and not args.duration > 0:
+        raise ValueError(f"--duration must be positive, got {args.duration}")
+    if args.iterations is not None and args.iterations < 1:
+        raise ValueError(f"--iterations must be at least 1, got {args.iterations}")
+    if isinstance(args.start, float) and not args.start >= 0:
+        raise ValueError(f"--start must be >= 0 seconds or 'motion', got {args.start}")
+    if not 0.0 <= args.outliers <= 1.0:
+        raise ValueError(f"--outliers must be a fraction in [0, 1], got {args.outliers}")
+    t0 = time.perf_counter()
+    seq = sequence.load_sequence(args.path, sensors=args.sensors, groundtruth=args.groundtruth)
+    cfg = WindowConfig() if args.iterations is None else WindowConfig(max_iterations=args.iterations)
+    feats = "features from features/data.csv" if seq.features is not None else \
+        f"synthetic features (seed {args.seed}, 1 px noise, outlier fraction {args.outliers:g})"
+    print(f"jaxvio run: {seq.path} ({seq.layout} layout, ground truth {Path(seq.groundtruth.path).name}), real IMU + "
+          f"{feats}; window {cfg.window_size} + 1 keyframes")
+    options = {} if seq.features is not None or args.outliers == 0 else {"outlier_fraction": args.outliers}
+    r = semireal.run_sequence(seq, config=cfg, seed=args.seed, duration=args.duration, progress=_progress(),
+                              start=args.start, **options)
+    print()
+    demo.report(r)
+    b = r["bias"]
+    print(f"biases at the last frame (estimate vs ground truth, {b['source']}): "
+          f"b_a {_vec(b['acc_est_final'])} vs {_vec(b['acc_gt_final'])} m/s^2, "
+          f"b_g {_vec(b['gyro_est_final'])} vs {_vec(b['gyro_gt_final'])} rad/s")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    sr = r["seq"]
+    stamps = sr.cam_timestamps_ns[r["frames"]]
+    euroc.write_tum(out / "trajectory_tum.txt", stamps, r["estimate"][:, :3], r["estimate"][:, 3:])
+    euroc.write_tum(out / "groundtruth_tum.txt", stamps, r["reference"][:, :3], r["reference"][:, 3:])
+    wall = time.perf_counter() - t0
+    m = semireal.metrics(r, seed=args.seed, duration=args.duration, start=args.start, outliers=args.outliers,
+                         sensors=args.sensors, command="jaxvio run", wall_s=wall)
+    with open(out / "metrics.json", "w", encoding="utf-8") as f:
+        json.dump(m, f, indent=1)
+    plot = demo.plot(r, out / "trajectory.png")
+    print(f"written: {out / 'trajectory_tum.txt'} (TUM, evo-compatible; ground truth at the same stamps in "
+          f"{out / 'groundtruth_tum.txt'}), {out / 'metrics.json'}, {plot}")
+    print(f"done in {time.perf_counter() - t0:.1f} s")
+    return 0
+
+
+def _vec(v) -> str:
+    return "[" + ", ".join(f"{x:+.4f}" for x in v) + "]"
+
+
 def _fit(args) -> int:
     from . import curve_fit
 
@@ -71,6 +154,12 @@ def _bench(args) -> int:
     return 0
 
 
+def _scenarios():
+    from .sim import SCENARIOS
+
+    return SCENARIOS
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="jaxvio", description="jaxvio: a JAX back end for visual-inertial odometry")
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
@@ -81,6 +170,32 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--iterations", type=int, default=None,
                    help="LM iterations per window solve (default: WindowConfig's, 10)")
     d.set_defaults(func=_demo)
+    s = sub.add_parser("simulate", help="write a simulated sequence in the EuRoC ASL layout (+ jaxvio's features)")
+    s.add_argument("--out", required=True, help="output folder (gets mav0/...)")
+    s.add_argument("--duration", type=float, default=20.0, help="sequence length [s] (default 20)")
+    s.add_argument("--seed", type=int, default=0, help="noise and landmark seed (default 0)")
+    s.add_argument("--scenario", default="standard", choices=list(_scenarios()),
+                   help="trajectory (default: standard, the course's ellipse)")
+    s.set_defaults(func=_simulate)
+    r = sub.add_parser("run", help="sliding-window VIO on a sequence folder (simulated, or EuRoC: real IMU + "
+                                   "synthetic features)")
+    r.add_argument("path", help="sequence folder: EuRoC ASL layout (mav0/...) or flat (imu0.csv + ground truth)")
+    r.add_argument("--out", default="jaxvio_out", help="output folder (default: jaxvio_out)")
+    r.add_argument("--duration", type=float, default=None,
+                   help="seconds to run from the start frame (default: to the end)")
+    r.add_argument("--start", type=_start, default=0.0,
+                   help="seconds after the first frame to start at, or 'motion' (first frame with ground-truth "
+                        "speed > 0.1 m/s); default 0")
+    r.add_argument("--seed", type=int, default=0, help="seed of the synthetic landmarks and tracks (default 0)")
+    r.add_argument("--sensors", default=None,
+                   help="folder with imu0_sensor.yaml and cam0_sensor.yaml (default: the sequence's own, or the "
+                        "shipped EuRoC calibration for a flat folder)")
+    r.add_argument("--groundtruth", default=None, help="ground-truth file to use instead of the default one")
+    r.add_argument("--outliers", type=float, default=0.0,
+                   help="fraction of synthetic observations replaced by random pixels (default 0)")
+    r.add_argument("--iterations", type=int, default=None,
+                   help="LM iterations per window solve (default: WindowConfig's, 10)")
+    r.set_defaults(func=_run)
     f = sub.add_parser("fit", help="the curve-fitting homework: every solver and damping strategy")
     f.add_argument("--out", default="jaxvio_out")
     f.add_argument("--seed", type=int, default=0)

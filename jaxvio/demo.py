@@ -32,20 +32,23 @@ def dead_reckoning(seq, frames, pose0, sb0):
     return np.array(poses)
 
 
-def run_simulated(*, duration: float = 20.0, keyframe_every: int = 1, config: WindowConfig = WindowConfig(),
-                  seed: int = 0, progress=None, **sim_kw) -> dict:
-    """Run the estimator on a simulated sequence (``jaxvio.sim.simulate`` with its defaults
-    unless ``sim_kw`` says otherwise); feeds every ``keyframe_every``-th camera frame.
+def run_frames(seq, frames, config: WindowConfig = WindowConfig(), progress=None) -> dict:
+    """Run the estimator over the camera frames ``frames`` (indices) of ``seq``.
+
+    ``seq`` is a :class:`jaxvio.sim.SimSequence` or anything with the same interface:
+    ``t_cam``, ``body_poses`` (ground truth ``T_wb`` per frame), ``speed_bias(j)``,
+    ``frame(j)``, ``imu_segment(t0, t1)``, ``imu_noise_model()``, ``T_bc``, ``gravity``
+    (e.g. :class:`jaxvio.semireal.SemiRealSequence`).  The estimator starts from the
+    ground-truth state of ``frames[0]``.
 
     The estimate evaluated is the *online* one: each frame's state right after the
     window solve that first included it (what a real-time system outputs).  Returns a
     dict of metrics (``jaxvio.eval`` results), trajectories and timings.
     """
-    seq = _sim.simulate(duration=duration, seed=seed, **sim_kw)
     gt = np.asarray(seq.body_poses)
-    frames = list(range(0, len(seq.t_cam), keyframe_every))
+    f0 = frames[0]
     est = SlidingWindowEstimator(seq.imu_noise_model(), seq.T_bc, config, gravity=seq.gravity)
-    est.initialize(seq.t_cam[0], gt[0], seq.speed_bias(0))
+    est.initialize(seq.t_cam[f0], gt[f0], seq.speed_bias(f0))
     times = []
     for n, (a, b) in enumerate(zip(frames[:-1], frames[1:])):
         t0 = time.perf_counter()
@@ -55,19 +58,50 @@ def run_simulated(*, duration: float = 20.0, keyframe_every: int = 1, config: Wi
             progress(n + 1, len(frames) - 1, est)
     P = np.array([f.pose for f in est.online])
     ref = gt[frames]
-    dr = dead_reckoning(seq, frames, gt[0], seq.speed_bias(0))
-    span = float(seq.t_cam[frames[-1]] - seq.t_cam[frames[0]])
+    dr = dead_reckoning(seq, frames, gt[f0], seq.speed_bias(f0))
+    span = float(seq.t_cam[frames[-1]] - seq.t_cam[f0])
     delta = 1.0 if span >= 2.0 else round(span / 2.0, 3)  # RPE over 1 s; half the run when it is short
-    out = dict(
+    t = seq.t_cam[frames]
+    return dict(
         seq=seq, frames=frames, estimate=P, reference=ref, dead_reckoning=dr, estimator=est,
-        frame_times=np.array(times),
+        frame_times=np.array(times), span=span,
         ate_se3=_eval.ate(P, ref, align="se3"), ate_4dof=_eval.ate(P, ref, align="4dof"),
         rpe_delta=delta,
-        rpe=_eval.rpe(P, ref, delta=delta, unit="seconds", t=seq.t_cam[frames]),
+        rpe=_eval.rpe(P, ref, delta=delta, unit="seconds", t=t),
         dr_ate_se3=_eval.ate(dr, ref, align="se3"), dr_ate_4dof=_eval.ate(dr, ref, align="4dof"),
-        dr_rpe=_eval.rpe(dr, ref, delta=delta, unit="seconds", t=seq.t_cam[frames]),
+        dr_rpe=_eval.rpe(dr, ref, delta=delta, unit="seconds", t=t),
     )
+
+
+def run_simulated(*, duration: float = 20.0, keyframe_every: int = 1, config: WindowConfig = WindowConfig(),
+                  seed: int = 0, progress=None, **sim_kw) -> dict:
+    """Run the estimator on a simulated sequence (``jaxvio.sim.simulate`` with its defaults
+    unless ``sim_kw`` says otherwise); feeds every ``keyframe_every``-th camera frame
+    (:func:`run_frames`).
+    """
+    seq = _sim.simulate(duration=duration, seed=seed, **sim_kw)
+    frames = list(range(0, len(seq.t_cam), keyframe_every))
+    out = run_frames(seq, frames, config, progress)
+    out["description"] = f"{out['span']:.0f} s simulated"
     return out
+
+
+def timings(result) -> dict:
+    """Solve and frame times [s] of a run: medians and 90th percentiles after compilation
+    (after the first full window: solve, marginalization and frame drop compiled; short
+    runs: after the first solve), the compile time (first solve minus a warm one) and
+    the slowest later frame."""
+    est = result["estimator"]
+    ft = result["frame_times"]
+    st = np.array(est.solve_times)
+    warm = st[est.F:] if st.size > est.F else (st[1:] if st.size > 1 else st)
+    ft_warm = ft[est.F:] if ft.size > est.F else ft
+    return dict(
+        solve_median=float(np.median(warm)), solve_p90=float(np.percentile(warm, 90)),
+        frame_median=float(np.median(ft_warm)), compile=float(st[0] - np.median(warm)),
+        slowest_later_frame=float(ft[1:].max(initial=0.0)), lm_iterations_median=float(np.median(est.solve_iterations)),
+        total=float(ft.sum()),
+    )
 
 
 def plot(result, path) -> Path:
@@ -87,11 +121,12 @@ def plot(result, path) -> Path:
 def report(result, echo=print) -> None:
     est = result["estimator"]
     ft = result["frame_times"]
-    seq = result["seq"]
-    echo(f"sequence: {seq.t_cam[result['frames'][-1]]:.0f} s simulated, {len(ft)} frames after the first; "
+    desc = result.get("description") or f"{result['span']:.0f} s simulated"
+    echo(f"sequence: {desc}, {len(ft)} frames after the first; "
          f"window: {est.F} keyframes, up to {est.M} landmarks; non-keyframes dropped: {est.n_dropped}; "
          f"landmarks removed by the reprojection gate: {est.n_outliers_removed}")
-    echo("initialization: first ground-truth state (pose, velocity, biases); alignment for ATE: 4-DoF "
+    init = result.get("initialization", "first ground-truth state (pose, velocity, biases)")
+    echo(f"initialization: {init}; alignment for ATE: 4-DoF "
          "(translation + yaw, the unobservable directions of VIO) and SE(3)")
     d = f"{result['rpe_delta']:g} s"
     echo(f"| trajectory | ATE RMSE SE(3) [m] | ATE RMSE 4-DoF [m] | ATE max 4-DoF [m] | RPE {d} trans. RMSE [m] | "
@@ -102,14 +137,11 @@ def report(result, echo=print) -> None:
         echo(f"| {name} | {a.rmse:.4f} | {a4.rmse:.4f} | {a4.max:.4f} | {r.trans.rmse:.4f} | {r.rot.rmse:.4f} |")
     ratio = result["dr_ate_4dof"].rmse / max(result["ate_4dof"].rmse, 1e-300)
     echo(f"VIO is {ratio:.0f}x better than dead reckoning (ATE RMSE, 4-DoF alignment: translation + yaw).")
-    iters = np.array(est.solve_iterations)
-    st = np.array(est.solve_times)
-    # after the first full window (solve, marginalization and frame drop compiled); short runs: after the first
-    warm = st[est.F:] if st.size > est.F else (st[1:] if st.size > 1 else st)
-    ft_warm = ft[est.F:] if ft.size > est.F else ft
-    echo(f"window solve after compilation: median {1e3 * np.median(warm):.1f} ms, 90th percentile "
-         f"{1e3 * np.percentile(warm, 90):.1f} ms ({np.median(iters):.0f} LM iterations, Schur complement on the "
-         f"inverse depths); whole frame incl. marginalization and bookkeeping: median {1e3 * np.median(ft_warm):.1f} ms")
-    echo(f"compile time: window solve {st[0] - np.median(warm):.1f} s (first solve minus a warm one); "
-         f"slowest later frame {ft[1:].max(initial=0.0):.1f} s (first marginalization / frame drop; each new IMU "
+    tm = timings(result)
+    echo(f"window solve after compilation: median {1e3 * tm['solve_median']:.1f} ms, 90th percentile "
+         f"{1e3 * tm['solve_p90']:.1f} ms ({tm['lm_iterations_median']:.0f} LM iterations, Schur complement on the "
+         f"inverse depths); whole frame incl. marginalization and bookkeeping: median "
+         f"{1e3 * tm['frame_median']:.1f} ms")
+    echo(f"compile time: window solve {tm['compile']:.1f} s (first solve minus a warm one); "
+         f"slowest later frame {tm['slowest_later_frame']:.1f} s (first marginalization / frame drop; each new IMU "
          f"segment length bucket compiles the preintegration once)")

@@ -3,8 +3,9 @@
 Evaluation runs on the host, in NumPy and float64; nothing here is traced by JAX.
 Poses follow the jaxvio convention: an array ``(N, 7)`` of rows
 ``[p_x, p_y, p_z, q_w, q_x, q_y, q_z]`` holding ``T_wb`` (body in world), Hamilton
-quaternions.  Quaternions are renormalized on input (a row whose norm is far from 1
-is rejected).
+quaternions.  Inputs are copied to float64; quaternions are renormalized (silently
+within 1e-4 of unit norm, with a warning up to 1e-3; a row farther from 1 is
+rejected), timestamps must be finite and strictly increasing.
 
 A typical evaluation of an estimate against ground truth::
 
@@ -60,6 +61,7 @@ from typing import Optional
 import numpy as np
 
 from . import so3
+from . import validate as _validate
 
 __all__ = [
     "Stats",
@@ -196,37 +198,31 @@ def _finite(a: np.ndarray, name: str) -> None:
 
 
 def _as_points(a, name: str) -> np.ndarray:
-    a = np.asarray(a, dtype=np.float64)
-    if a.ndim != 2 or a.shape[1] != 3:
-        raise ValueError(f"{name} must have shape (N, 3), got {a.shape}")
-    _finite(a, name)
-    return a
+    return _validate.as_float64_array(a, name, (None, 3))
 
 
 def _as_poses(a, name: str) -> np.ndarray:
-    a = np.asarray(a, dtype=np.float64)
+    """A float64 copy of poses (N, 7) with the quaternions normalized.
+
+    Trajectory files carry 6-9 digits (EuRoC ground truth is off unit norm by up to
+    2e-5), so up to 1e-4 the quaternions are normalized silently, up to 1e-3 with a
+    :class:`~jaxvio.validate.QuaternionNormWarning`; beyond that ``ValueError``.
+    """
+    a = np.asarray(a)
     if a.ndim != 2 or a.shape[1] != 7:
         raise ValueError(f"{name} must have shape (N, 7) = [p, q_wxyz] rows, got {a.shape}")
-    _finite(a, name)
-    nq = np.linalg.norm(a[:, 3:], axis=1)
-    if np.any(np.abs(nq - 1.0) > 1e-3):
-        k = int(np.argmax(np.abs(nq - 1.0)))
-        raise ValueError(f"{name}: row {k} has a quaternion of norm {nq[k]:.6g}, not a unit quaternion")
-    out = a.copy()
-    out[:, 3:] /= nq[:, None]
+    out = _validate.as_float64_array(a, name)
+    out[:, 3:] = _validate.unit_quaternions(out[:, 3:], name, atol_warn=1e-4, atol_error=1e-3, stacklevel=4)
     return out
 
 
 def _as_times(t, name: str, n: Optional[int] = None) -> np.ndarray:
-    t = np.asarray(t, dtype=np.float64)
+    t = np.asarray(t)
     if t.ndim != 1:
         raise ValueError(f"{name} must be one-dimensional, got shape {t.shape}")
     if n is not None and t.shape[0] != n:
         raise ValueError(f"{name} has {t.shape[0]} entries, expected {n} (one per pose)")
-    _finite(t, name)
-    if t.size > 1 and np.any(np.diff(t) <= 0):
-        raise ValueError(f"{name} must be strictly increasing")
-    return t
+    return _validate.monotonic(t, name)
 
 
 def _same_length(a: np.ndarray, b: np.ndarray, name_a: str, name_b: str) -> None:

@@ -105,7 +105,10 @@ Validation
 ----------
 :func:`preintegrate` checks its inputs (when they are concrete, i.e. outside ``jit``)
 and raises ``ValueError`` naming the argument: shapes, fewer than two samples,
-non-finite values, non-increasing or duplicate timestamps.  Intervals longer than
+non-real dtypes, non-finite values, non-increasing or duplicate timestamps.  Real
+inputs of any precision are widened to float64 (float32 data give the result of
+their float64 copy exactly); with JAX's 64-bit mode off it raises ``RuntimeError``
+(:func:`jaxvio.validate.require_x64`).  Intervals longer than
 ``max_gap`` are reported (:class:`ImuGapWarning` or ``ValueError``, ``on_gap=``).  Inputs
 are never modified.  Timestamps are seconds; subtract a reference time from large
 absolute stamps first (a float64 at 1.4e9 s resolves only ~2e-7 s).
@@ -114,7 +117,6 @@ absolute stamps first (a float64 at 1.4e9 s resolves only ~2e-7 s).
 from __future__ import annotations
 
 import dataclasses
-import math
 import warnings
 from functools import partial
 from typing import NamedTuple, Optional
@@ -125,6 +127,7 @@ import numpy as np
 from jax import lax
 
 from . import so3
+from . import validate as _validate
 
 # The IMU factor lives in jaxvio/factors/imu.py; re-exported here.
 from .factors.imu import G_W, jacobians, residual, sqrt_information, whitened_jacobians, whitened_residual  # noqa: F401
@@ -658,19 +661,12 @@ def _validate_samples(t, acc, gyr):
             raise ValueError(f"{name} must have shape (len(t), 3) = ({n}, 3), got {shape}")
     tc = _concrete(t)
     if tc is not None:
-        bad = ~np.isfinite(tc)
-        if bad.any():
-            raise ValueError(f"t has non-finite timestamps (first at index {int(np.argmax(bad))})")
-        d = np.diff(tc.astype(np.float64))
-        if (d == 0).any():
-            k = int(np.argmax(d == 0))
-            raise ValueError(f"t has duplicate timestamps: t[{k}] == t[{k + 1}] == {tc[k]!r}")
-        if (d < 0).any():
-            k = int(np.argmax(d < 0))
-            raise ValueError(f"t must be strictly increasing: t[{k + 1}] = {tc[k + 1]!r} < t[{k}] = {tc[k]!r}")
+        _validate.monotonic(tc, "t")  # finite, strictly increasing (names the first bad pair)
     for name, x in (("acc", acc), ("gyr", gyr)):
         xc = _concrete(x)
         if xc is not None:
+            if xc.dtype.kind not in "fiu":
+                raise ValueError(f"{name} must hold real numbers (float64 preferred), got dtype {xc.dtype}")
             bad = ~np.isfinite(xc).all(axis=1)
             if bad.any():
                 raise ValueError(f"{name} has non-finite samples (first at row {int(np.argmax(bad))})")
@@ -685,6 +681,8 @@ def _validate_bias(name, b):
     if jnp.shape(b) != (3,):
         raise ValueError(f"{name} must have shape (3,), got {jnp.shape(b)}")
     bc = _concrete(b)
+    if bc is not None and bc.dtype.kind not in "fiu":
+        raise ValueError(f"{name} must hold real numbers (float64 preferred), got dtype {bc.dtype}")
     if bc is not None and not np.isfinite(bc).all():
         raise ValueError(f"{name} must be finite, got {bc}")
     return jnp.asarray(b, dtype=jnp.float64)
@@ -746,6 +744,7 @@ def preintegrate(
     Returns:
       :class:`Preintegrated`; ``J`` starts from ``I`` and ``Σ`` from ``0``.
     """
+    _validate.require_x64("preintegrate")
     if not isinstance(noise, ImuNoise):
         raise TypeError(f"noise must be an ImuNoise, got {type(noise).__name__}")
     if jacobian not in _JACOBIANS:
@@ -756,12 +755,13 @@ def preintegrate(
         raise ValueError(f"propagation must be one of {_PROPAGATIONS} or None, got {propagation!r}")
     if on_gap not in ("warn", "raise"):
         raise ValueError(f"on_gap must be 'warn' or 'raise', got {on_gap!r}")
-    if max_gap is not None and not (float(max_gap) > 0):
+    if max_gap is not None and not (float(max_gap) > 0):  # math.inf disables the gap check
         raise ValueError(f"max_gap must be positive, got {max_gap!r}")
     if sample_period is not None:
-        sample_period = float(sample_period)
-        if not (math.isfinite(sample_period) and sample_period > 0):
-            raise ValueError(f"sample_period must be a positive finite number, got {sample_period!r}")
+        try:
+            sample_period = _validate.positive(sample_period, "sample_period")
+        except ValueError:
+            raise ValueError(f"sample_period must be a positive finite number, got {sample_period!r}") from None
     t, acc, gyr = _validate_samples(t, acc, gyr)
     b_a = _validate_bias("b_a", b_a)
     b_g = _validate_bias("b_g", b_g)
@@ -794,6 +794,7 @@ def _build(t, acc, gyr, b_a, b_g, noise, method, propagation, sample_period, kee
 
 def integrate(t, acc, gyr, b_a, b_g):
     """Only the deltas ``(α, β, q)`` of the midpoint scheme (no Jacobian, no covariance)."""
+    _validate.require_x64("integrate")
     t, acc, gyr = _validate_samples(t, acc, gyr)
     x = _integrate_core(t, acc, gyr, _validate_bias("b_a", b_a), _validate_bias("b_g", b_g))
     return x.alpha, x.beta, x.q
@@ -843,6 +844,9 @@ def update_bias(pre: Preintegrated, b_a, b_g, *, acc_threshold: float = 0.1, gyr
     """
     if pre.samples is None:
         raise ValueError("update_bias needs a Preintegrated with samples (keep_samples=True)")
+    for name, v in (("acc_threshold", acc_threshold), ("gyro_threshold", gyro_threshold)):
+        if _concrete(v) is not None:
+            _validate.positive(v, name, allow_zero=True)
     b_a = jnp.asarray(b_a, dtype=jnp.float64)
     b_g = jnp.asarray(b_g, dtype=jnp.float64)
     moved = (jnp.linalg.norm(b_a - pre.b_a) > acc_threshold) | (jnp.linalg.norm(b_g - pre.b_g) > gyro_threshold)

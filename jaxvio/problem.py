@@ -21,7 +21,7 @@ Factor groups, each evaluated with one ``vmap``:
   frame tangents.
 
 Each group supplies its residual and its Jacobian (analytic, or ``jax.jacfwd`` of the
-residual, chosen with ``WindowProblem.jacobians``); assembly scatter-adds
+residual, chosen with ``WindowProblem.jacobians``); assembly sums
 ``J̃ᵀJ̃`` and ``−Jᵀρ'f`` into ``H_pp`` (frames, dense ``15F×15F``), ``H_pl`` (frames ×
 landmarks) and the diagonal ``H_ll``.  :class:`SchurSystem` solves the damped normal
 equations by eliminating the landmarks (1×1 blocks), a dense Cholesky of the reduced
@@ -92,6 +92,15 @@ class WindowData:
     gravity: jnp.ndarray  # (3,)
     vis_sqrt_info: jnp.ndarray  # scalar
     prior: Prior
+    # J₀ᵀJ₀ of the prior, loop-invariant: filled once per solve by :func:`with_prior_gram`
+    # (leave None; then every linearization forms it)
+    prior_gram: jnp.ndarray | None = None
+
+
+def with_prior_gram(data: WindowData) -> WindowData:
+    """``data`` with ``prior_gram = J₀ᵀJ₀`` (an ``n³`` product that does not change during a
+    solve; the solve calls this once, before its loop, instead of once per linearization)."""
+    return dataclasses.replace(data, prior_gram=data.prior.J.T @ data.prior.J)
 
 
 def check_window(x: WindowState, data: WindowData) -> None:
@@ -103,7 +112,34 @@ def check_window(x: WindowState, data: WindowData) -> None:
     in an empty slot has no pose to be compared with); positive inverse depths for the
     active landmarks (a point at or behind its host camera cannot be parametrized).
     A window without visual factors is valid (IMU and prior only).
+
+    Also: JAX's 64-bit mode must be on, every floating array float64 (the solve runs
+    in the dtype it is given, so float32 is refused rather than silently used), the
+    masks boolean and ``host`` integer; ``T_bc`` a pose with a unit quaternion,
+    ``gravity`` finite, ``vis_sqrt_info`` a finite positive scalar, the prior's
+    linearization point finite with unit quaternions on live frames.
     """
+    from . import validate as _validate
+
+    _validate.require_x64("solve_window")
+    p = data.prior
+    floats = {"poses": x.poses, "speed_bias": x.speed_bias, "inv_depth": x.inv_depth, "obs_uv": data.obs_uv,
+              "uv_host": data.uv_host, "imu_sqrt_info": data.imu_sqrt_info, "T_bc": data.T_bc,
+              "gravity": data.gravity, "vis_sqrt_info": data.vis_sqrt_info, "prior.J": p.J, "prior.r": p.r,
+              "prior.poses_lin": p.poses_lin, "prior.speed_bias_lin": p.speed_bias_lin}
+    floats.update({f"imu_pre leaf {i}": a for i, a in enumerate(jax.tree_util.tree_leaves(data.imu_pre))
+                   if np.asarray(a).dtype.kind in "fc"})
+    for name, a in floats.items():
+        dt = np.asarray(a).dtype
+        if dt != np.float64:
+            raise ValueError(f"window: {name} has dtype {dt}; the window solve runs in float64, so build the window "
+                             "from float64 arrays (np.asarray(a, np.float64))")
+    for name, a in (("frame_mask", data.frame_mask), ("lm_mask", data.lm_mask), ("obs_mask", data.obs_mask),
+                    ("imu_mask", data.imu_mask), ("host", data.host)):
+        kinds = "iu" if name == "host" else "b"
+        if np.asarray(a).dtype.kind not in kinds:
+            raise ValueError(f"window: {name} must be {'an integer' if name == 'host' else 'a boolean'} array, "
+                             f"got dtype {np.asarray(a).dtype}")
     poses, sb, lam = (np.asarray(a) for a in (x.poses, x.speed_bias, x.inv_depth))
     F, M = poses.shape[0], lam.shape[0]
     fm, lm = np.asarray(data.frame_mask, bool), np.asarray(data.lm_mask, bool)
@@ -113,11 +149,27 @@ def check_window(x: WindowState, data: WindowData) -> None:
             "lm_mask": (lm.shape, (M,)), "host": (host.shape, (M,)), "obs_mask": (obs.shape, (M, F)),
             "obs_uv": (uv.shape, (M, F, 2)), "uv_host": (np.shape(data.uv_host), (M, 2)),
             "imu_mask": (np.shape(data.imu_mask), (F - 1,)), "imu_sqrt_info": (np.shape(data.imu_sqrt_info), (F - 1, 15, 15)),
-            "prior.J": (np.shape(data.prior.J), (FRAME_DIM * F, FRAME_DIM * F))}
+            "prior.J": (np.shape(p.J), (FRAME_DIM * F, FRAME_DIM * F)),
+            "prior.r": (np.shape(p.r), (FRAME_DIM * F,)), "prior.poses_lin": (np.shape(p.poses_lin), (F, 7)),
+            "prior.speed_bias_lin": (np.shape(p.speed_bias_lin), (F, 9)),
+            "T_bc": (np.shape(data.T_bc), (7,)), "gravity": (np.shape(data.gravity), (3,)),
+            "vis_sqrt_info": (np.shape(data.vis_sqrt_info), ())}
     for name, (got, exp) in want.items():
         if tuple(got) != exp:
             raise ValueError(f"window: {name} has shape {tuple(got)}, expected {exp} for {F} frame and {M} landmark slots")
+    T_bc, vis = np.asarray(data.T_bc), float(data.vis_sqrt_info)
+    if not (np.all(np.isfinite(T_bc)) and abs(np.linalg.norm(T_bc[3:]) - 1.0) <= 1e-6):
+        raise ValueError(f"window: T_bc must be a finite pose [p, q] with a unit quaternion, got {T_bc}")
+    if not np.all(np.isfinite(np.asarray(data.gravity))):
+        raise ValueError(f"window: gravity must be finite, got {np.asarray(data.gravity)}")
+    if not (np.isfinite(vis) and vis > 0):
+        raise ValueError(f"window: vis_sqrt_info must be a finite number > 0, got {vis}")
     live = fm.copy()
+    lin_p, lin_sb = np.asarray(p.poses_lin)[live], np.asarray(p.speed_bias_lin)[live]
+    if not (np.all(np.isfinite(lin_p)) and np.all(np.isfinite(lin_sb))
+            and np.all(np.abs(np.linalg.norm(lin_p[:, 3:], axis=1) - 1.0) <= 1e-6)):
+        raise ValueError("window: the prior's linearization point (prior.poses_lin, prior.speed_bias_lin) must be "
+                         "finite with unit quaternions on live frames")
     if not np.all(np.isfinite(poses[live])) or not np.all(np.isfinite(sb[live])):
         raise ValueError("window: the state of a live frame is not finite")
     qn = np.linalg.norm(poses[live, 3:], axis=1)
@@ -165,7 +217,7 @@ def frame_minus(pose, sb, pose0, sb0):
 
 # The Schur system now lives in jaxvio.solver.schur (it serves the window's 1x1
 # inverse-depth blocks and bundle adjustment's 3x3 point blocks); re-exported here.
-from .solver.schur import SchurSystem  # noqa: E402,F401
+from .solver.schur import LeadingRowsCross, SchurSystem  # noqa: E402,F401
 
 
 # ----------------------------------------------------------------------------- the problem
@@ -294,11 +346,24 @@ class WindowProblem:
         f = analytic if self.jacobians == "analytic" else autodiff
         return data.vis_sqrt_info * jax.vmap(f)(host, target, lm, uv_j)
 
+    @staticmethod
+    def prior_tangent_blocks(x: WindowState, data: WindowData):
+        """``(F, 15, 15)`` diagonal blocks of ``D = ∂(x ⊞ δ ⊟ x_lin)/∂δ`` at ``δ = 0``.
+
+        Per frame ``D_k = blockdiag(I₃, J_r⁻¹(φ_k), I₉)`` with ``φ_k = Log(q_lin,k* ⊗ q_k)``:
+        ``Log(Exp(φ) Exp(δθ)) ≈ φ + J_r⁻¹(φ) δθ``; position, velocity and biases are additive.
+        """
+        phi = jax.vmap(so3.minus)(x.poses[:, 3:], data.prior.poses_lin[:, 3:])
+        F = x.poses.shape[0]
+        return jnp.tile(jnp.eye(FRAME_DIM), (F, 1, 1)).at[:, 3:6, 3:6].set(jax.vmap(so3.right_jacobian_inv)(phi))
+
     def prior_jacobian(self, x: WindowState, data: WindowData):
-        """``(15F, 15F)`` Jacobian of the prior residual w.r.t. the frame tangents (``jax.jacfwd``)."""
-        n_p, M = FRAME_DIM * x.poses.shape[0], x.inv_depth.shape[0]
-        return jax.jacfwd(lambda d: self.prior_residual(self.retract(x, jnp.concatenate([d, jnp.zeros(M)])), data))(
-            jnp.zeros(n_p))
+        """``(15F, 15F)`` Jacobian of the prior residual w.r.t. the frame tangents: ``J₀ D``
+        (:meth:`prior_tangent_blocks`), frame by frame; checked against ``jax.jacfwd`` in the tests."""
+        F = x.poses.shape[0]
+        J0 = data.prior.J.reshape(-1, F, FRAME_DIM)
+        D = self.prior_tangent_blocks(x, data)
+        return jnp.einsum("rfi,fij->rfj", J0, D).reshape(J0.shape[0], F * FRAME_DIM)
 
     # ---- assembly -----------------------------------------------------------------------
     def linearize(self, x: WindowState, data: WindowData):
@@ -311,11 +376,11 @@ class WindowProblem:
             self.prior_jacobian(x, data))
 
     def assemble(self, x, data, r_imu, J_imu, r_vis, active, J_vis, r_pr, J_pr):
-        """Scatter whitened residuals and Jacobians into the block normal equations."""
+        """Sum whitened residuals and Jacobians into the block normal equations
+        ``H = Σ J̃ᵀJ̃``, ``b = −Σ Jᵀρ'f`` (seed eq. 19), block by block."""
         F, M = x.poses.shape[0], x.inv_depth.shape[0]
         n_p = FRAME_DIM * F
         H_pp = jnp.zeros((n_p, n_p))
-        H_pl = jnp.zeros((n_p, M))
         h_ll = jnp.zeros(M)
         b_p = jnp.zeros(n_p)
         b_l = jnp.zeros(M)
@@ -325,21 +390,39 @@ class WindowProblem:
         H_pp = H_pp.at[idx[:, :, None], idx[:, None, :]].add(jnp.einsum("kri,krj->kij", J_imu, J_imu))
         b_p = b_p.at[idx].add(-jnp.einsum("kri,kr->ki", J_imu, r_imu))
 
-        # visual: robust-weighted, scattered into the pose, cross and landmark blocks
-        host, target, lm, _ = self._visual_inputs(x, data)
+        # visual: robust-weighted.  Factor slot (m, t) is landmark m seen in frame t
+        # (``_visual_inputs``), so the target-frame sums are plain reductions over m and
+        # only the host needs a one-hot map E[m, h] = [host_m = h]: no scatter-adds.
         J_vis = jnp.where(active[:, None, None], J_vis, 0.0)
         rho, Jt, rf = jax.vmap(lambda f, J: _robust.weigh(self.kernel, f, J, self.robust_mode))(r_vis, J_vis)
-        six = jnp.arange(6)
-        pidx = jnp.concatenate([FRAME_DIM * host[:, None] + six, FRAME_DIM * target[:, None] + six], axis=1)  # (K,12)
-        Jp, Jl = Jt[:, :, :12], Jt[:, :, 12]
-        H_pp = H_pp.at[pidx[:, :, None], pidx[:, None, :]].add(jnp.einsum("kri,krj->kij", Jp, Jp))
-        H_pl = H_pl.at[pidx, lm[:, None]].add(jnp.einsum("kri,kr->ki", Jp, Jl))
-        h_ll = h_ll.at[lm].add(jnp.einsum("kr,kr->k", Jl, Jl))
-        b_p = b_p.at[pidx].add(-jnp.einsum("kri,kr->ki", J_vis[:, :, :12], rf))
-        b_l = b_l.at[lm].add(-jnp.einsum("kr,kr->k", J_vis[:, :, 12], rf))
+        E = jax.nn.one_hot(data.host, F, dtype=Jt.dtype)  # (M, F)
+        Jt = Jt.reshape(M, F, 2, 13)
+        Jh, Jg, Jl = Jt[..., :6], Jt[..., 6:12], Jt[..., 12]  # host pose, target pose, λ
+        J0 = J_vis.reshape(M, F, 2, 13)
+        rf = rf.reshape(M, F, 2)
+        # H_pp pose blocks (a, b) of frames, 6×6 each: host-host, target-target, host-target
+        diag = jnp.einsum("mh,mij->hij", E, jnp.einsum("mtri,mtrj->mij", Jh, Jh)) + jnp.einsum("mtri,mtrj->tij", Jg, Jg)
+        Hvv = jnp.einsum("ab,aij->aibj", jnp.eye(F, dtype=Jt.dtype), diag)
+        Hht = jnp.einsum("mh,mtij->hitj", E, jnp.einsum("mtri,mtrj->mtij", Jh, Jg))
+        Hvv = Hvv + Hht + jnp.transpose(Hht, (2, 3, 0, 1))
+        H_pp = H_pp.reshape(F, FRAME_DIM, F, FRAME_DIM).at[:, :6, :, :6].add(Hvv).reshape(n_p, n_p)
+        # H_pl: frame rows × landmark columns, through the host and through each target
+        Hpl = (jnp.einsum("mh,mi->him", E, jnp.einsum("mtri,mtr->mi", Jh, Jl))
+               + jnp.einsum("mtri,mtr->tim", Jg, Jl))
+        H_pl = LeadingRowsCross(Hpl)  # (F, 6, M): velocity and bias rows are zero
+        h_ll = jnp.einsum("mtr,mtr->m", Jl, Jl)
+        bv = -(jnp.einsum("mh,mi->hi", E, jnp.einsum("mtri,mtr->mi", J0[..., :6], rf))
+               + jnp.einsum("mtri,mtr->ti", J0[..., 6:12], rf))
+        b_p = b_p.reshape(F, FRAME_DIM).at[:, :6].add(bv).reshape(n_p)
+        b_l = -jnp.einsum("mtr,mtr->m", J0[..., 12], rf)
 
-        # prior
-        H_pp = H_pp + J_pr.T @ J_pr
+        # prior: J_pr = J₀ D (prior_jacobian), so J_prᵀJ_pr = Dᵀ (J₀ᵀJ₀) D with D block-diagonal
+        if data.prior_gram is None:
+            H_pp = H_pp + J_pr.T @ J_pr
+        else:
+            D = self.prior_tangent_blocks(x, data)
+            G = data.prior_gram.reshape(F, FRAME_DIM, F, FRAME_DIM)
+            H_pp = H_pp + jnp.einsum("aki,akbl,blj->aibj", D, G, D).reshape(n_p, n_p)
         b_p = b_p - J_pr.T @ r_pr
 
         # empty frame slots and landmarks without measurements: identity, zero gradient

@@ -70,6 +70,13 @@ Randomness.  A ``numpy.random.Generator`` per purpose, spawned from
 from independent streams, so switching IMU noise off leaves landmarks and pixel noise
 unchanged.
 
+Outliers.  ``outlier_fraction = f`` replaces ``round(f·N)`` of the ``N`` observations,
+chosen uniformly without replacement, by points drawn uniformly over the image
+(``[0, width) × [0, height)`` px, then normalized): gross mismatches, as a bad feature
+track gives.  They come from a fourth independent stream, so everything else is
+unchanged, and ``f = 0`` (the default) gives exactly the sequence without outliers.
+``obs_outlier`` (N,) marks them; ``obs_uv_true`` keeps the true projections.
+
 Other scenarios (``scenario=``): ``"static"`` (standing still at the standard start
 pose), ``"constant_twist"`` (constant body angular and linear velocity: by default a
 level circle of radius 15 m about (5, 5, 5), camera looking at the centre),
@@ -407,8 +414,9 @@ class SimSequence:
 
     Landmarks ``landmarks`` (M, 3), the first ``n_house`` being the house.
     Observations (N of them, sorted by frame, then landmark): ``obs_frame`` (N,),
-    ``obs_landmark`` (N,), ``obs_uv`` (N, 2) with pixel noise, ``obs_uv_true``
-    (N, 2) noise-free, all on the normalized image plane; ``n_visible`` (F,).
+    ``obs_landmark`` (N,), ``obs_uv`` (N, 2) with pixel noise (and outliers), ``obs_uv_true``
+    (N, 2) noise-free, all on the normalized image plane; ``obs_outlier`` (N,) bool,
+    the observations replaced by outliers (``outlier_fraction``); ``n_visible`` (F,).
 
     Also ``T_bc`` (7,), ``gravity`` (3,) ``g_w``, and the settings: noise densities
     (continuous-time), ``imu_noise``, ``pixel_noise_px``, ``sigma_uv`` (=
@@ -438,6 +446,7 @@ class SimSequence:
     obs_landmark: np.ndarray
     obs_uv: np.ndarray
     obs_uv_true: np.ndarray
+    obs_outlier: np.ndarray
     n_visible: np.ndarray
     T_bc: np.ndarray
     gravity: np.ndarray
@@ -567,6 +576,7 @@ def simulate(
     T_bc=None,
     gravity: float = 9.81,
     snap_camera_to_imu: bool = False,
+    outlier_fraction: float = 0.0,
 ) -> SimSequence:
     """Simulate a visual-inertial sequence; see the module docstring for the model.
 
@@ -575,6 +585,8 @@ def simulate(
     gyro bias random walk [rad/s²/√Hz], accelerometer bias random walk
     [m/s³/√Hz].  ``gravity`` is the magnitude of ``g_w = [0, 0, gravity]``.
     ``T_bc`` defaults to :data:`T_BC`.  The same ``seed`` gives the same sequence.
+    ``outlier_fraction`` in ``[0, 1]``: the share of observations replaced by uniform
+    random image points (module docstring, *Outliers*).
 
     Raises ``ValueError`` for a non-positive or non-finite duration or rate, fewer
     than one IMU interval, an unknown scenario, or other invalid settings.
@@ -593,6 +605,9 @@ def simulate(
     pixel_noise_px = _check_positive("pixel_noise_px", pixel_noise_px, allow_zero=True)
     focal = _check_positive("focal", focal)
     min_depth = _check_positive("min_depth", min_depth)
+    outlier_fraction = _check_positive("outlier_fraction", outlier_fraction, allow_zero=True)
+    if outlier_fraction > 1.0:
+        raise ValueError(f"outlier_fraction must lie in [0, 1], got {outlier_fraction!r}")
     gravity = _check_positive("gravity", gravity, allow_zero=True)
     if int(width) != width or int(height) != height or width <= 0 or height <= 0:
         raise ValueError(f"width and height must be positive integers, got {width}x{height}")
@@ -672,6 +687,15 @@ def simulate(
     uv_true = np.stack([u[visible], v[visible]], axis=1)
     sigma_uv = pixel_noise_px / focal
     uv = uv_true + (rng_px.standard_normal(uv_true.shape) * sigma_uv if pixel_noise_px > 0 else 0.0)
+    outlier = np.zeros(uv.shape[0], bool)
+    n_out = int(round(outlier_fraction * uv.shape[0]))
+    if n_out:
+        rng_out = np.random.default_rng(seq.spawn(1)[0])  # a fourth stream: the others are unchanged
+        pick = rng_out.choice(uv.shape[0], size=n_out, replace=False)
+        px_out = rng_out.uniform([0.0, 0.0], [width, height], size=(n_out, 2))
+        uv = np.array(uv, dtype=np.float64)
+        uv[pick] = (px_out - [cx, cy]) / focal
+        outlier[pick] = True
 
     return SimSequence(
         t_imu=t_imu,
@@ -697,6 +721,7 @@ def simulate(
         obs_landmark=obs_landmark.astype(np.int64),
         obs_uv=uv,
         obs_uv_true=uv_true,
+        obs_outlier=outlier,
         n_visible=visible.sum(axis=1).astype(np.int64),
         T_bc=T_bc,
         gravity=g_w,

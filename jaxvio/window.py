@@ -34,10 +34,12 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import imu as _imu
+from . import observability as _observability
 from . import pose as _pose
 from . import robust as _robust
 from . import so3
-from .problem import FRAME_DIM, Prior, WindowData, WindowProblem, WindowState, check_window
+from . import validate as _validate
+from .problem import FRAME_DIM, Prior, WindowData, WindowProblem, WindowState, check_window, with_prior_gram
 from .solver import Status, Tolerances
 from .solver import lm as _lm
 from .solver.damping import get as _strategy
@@ -54,13 +56,18 @@ class WindowConfig:
     kernel: object = _robust.Cauchy(1.0)
     # Cauchy's rho'' < 0 everywhere: Ceres then weights first-order (J~ = sqrt(rho') J). With
     # the clipped Triggs model near-Gauss-Newton steps (small tau) are rejected; first-order
-    # with tau = 1e-12 takes ~90 % of the decrease in its first iteration (notebook 03, section 5)
+    # with tau = 1e-12 takes ~90 % of the decrease in its first iteration (notebook 04, section 5)
     robust_mode: str = _robust.FIRST_ORDER
     tau: float = 1e-12  # mu0 = tau max diag H; diag H holds the stiff gauge prior and bias random walks
     jacobians: str = "analytic"
     min_parallax: float = 10.0 / 460.0  # [rad] between the extreme rays before a landmark is triangulated
     min_views: int = 3  # observations needed to triangulate
     max_reprojection: float = 3.0 / 460.0  # triangulation / outlier gate on the normalized plane (3 px)
+    # per-observation chi-square gate on the whitened visual residual s = |r|^2 (5.99: the 95 %
+    # quantile of chi2(2), 3.7 px at 1.5 px sigma).  After each solve an observation above it
+    # leaves its track; triangulation drops its worst view while a view fails max_reprojection.
+    # None (default): off, only whole landmarks are dropped (VINS-Mono)
+    outlier_chi2: float | None = None
     min_depth: float = 0.1
     max_depth: float = 200.0
     prior_position_sigma: float = 1e-3  # gauge prior on the first frame [m]
@@ -95,7 +102,8 @@ def window_tolerances(gtol=1e-10, xtol=1e-10, ftol=1e-10, tau=None) -> Tolerance
 
 @partial(jax.jit, static_argnames=("problem", "max_iterations"))
 def _solve_window(problem: WindowProblem, x: WindowState, data: WindowData, max_iterations: int, tol: Tolerances):
-    return _lm.solve(problem, x, data, tol, strategy=_strategy("nielsen"), max_iterations=max_iterations)
+    return _lm.solve(problem, x, with_prior_gram(data), tol, strategy=_strategy("nielsen"),
+                     max_iterations=max_iterations)
 
 
 def solve_window(problem: WindowProblem, x: WindowState, data: WindowData, max_iterations: int = 10,
@@ -108,6 +116,20 @@ def solve_window(problem: WindowProblem, x: WindowState, data: WindowData, max_i
         check_window(x, data)
     tol = window_tolerances() if tol is None else tol
     return _solve_window(problem, x, data, max_iterations, tol)
+
+
+def solve_failed(res) -> bool:
+    """Whether a window solve's result must be discarded (host side).
+
+    Discarded: status ``NON_FINITE`` (the linearization at the start was not finite),
+    or a non-finite state or cost in the result.  Every other status keeps the
+    solver's ``x``: LM only moves to points of finite, lower cost, so a ``DAMPING_LIMIT``
+    or ``MAX_ITERATIONS`` result is never worse than its start (those are counted in
+    :meth:`SlidingWindowEstimator.solve_summary`, not discarded).
+    """
+    if int(res.status) == Status.NON_FINITE or not np.isfinite(float(res.cost)):
+        return True
+    return not all(np.all(np.isfinite(np.asarray(a))) for a in jax.tree_util.tree_leaves(res.x))
 
 
 def _sqrt_form(H, b, eps):
@@ -279,18 +301,24 @@ class SlidingWindowEstimator:
         self.solve_times: list[float] = []  # wall time of each window solve [s] (the first includes compilation)
         self.cost_history: list[tuple[float, float]] = []
         self.n_outliers_removed = 0
+        self.n_failed_solves = 0  # solves whose result was discarded (previous state kept), see _solve
+        self.n_observations_rejected = 0  # by the chi-square gate (WindowConfig.outlier_chi2)
         self.n_dropped = 0  # frames removed by MARGIN_SECOND_NEW
         self._dummy_pre = _imu.preintegrate(np.array([0.0, 0.005]), np.tile([0.0, 0.0, 9.81], (2, 1)),
                                             np.zeros((2, 3)), np.zeros(3), np.zeros(3), noise, keep_samples=False)
 
     # ---- setup -----------------------------------------------------------------------
     def initialize(self, t0, pose0, speed_bias0):
-        pose0 = np.asarray(pose0, np.float64)
-        sb0 = np.asarray(speed_bias0, np.float64)
-        if pose0.shape != (7,) or sb0.shape != (9,):
-            raise ValueError(f"initialize: pose0 must be (7,) and speed_bias0 (9,), got {pose0.shape}, {sb0.shape}")
-        if not (np.all(np.isfinite(pose0)) and np.all(np.isfinite(sb0))):
-            raise ValueError("initialize: pose0 and speed_bias0 must be finite")
+        """Start the window at time ``t0`` [s] from a known ``pose0`` (7,) ``T_wb`` and
+        ``speed_bias0`` (9,) ``[v, b_a, b_g]``.  Inputs are widened to float64 (copies); the
+        quaternion is normalized (:func:`jaxvio.validate.unit_quaternions`: a warning when
+        it is off by more than 1e-6, ``ValueError`` beyond 1e-2); ``ValueError`` names a bad
+        argument and leaves the estimator unchanged."""
+        _validate.require_x64("initialize")
+        t0 = float(_validate.as_float64_array(t0, "initialize: t0", ()))
+        pose0 = _validate.as_float64_array(pose0, "initialize: pose0", (7,))
+        sb0 = _validate.as_float64_array(speed_bias0, "initialize: speed_bias0", (9,))
+        pose0[3:] = _validate.unit_quaternions(pose0[3:], "initialize: pose0 quaternion", stacklevel=2)
         self.poses[0], self.sbs[0], self.times[0], self.n = pose0, sb0, float(t0), 1
         # gauge prior: position (3), yaw (1), biases (6) of frame 0
         c = self.cfg
@@ -319,7 +347,16 @@ class SlidingWindowEstimator:
         """
         if self.n == 0:
             raise RuntimeError("call initialize() before add_frame()")
-        t_imu, acc, gyr = (np.asarray(a, np.float64) for a in imu_samples)
+        _validate.require_x64("add_frame")
+        t = float(_validate.as_float64_array(t, "add_frame: t", ()))
+        if not (isinstance(imu_samples, (tuple, list)) and len(imu_samples) == 3):
+            raise ValueError("add_frame: imu_samples must be a tuple (t, acc, gyr) of the IMU samples since the "
+                             "previous frame")
+        t_imu = _validate.monotonic(imu_samples[0], "add_frame: imu_samples t")
+        acc = _validate.as_float64_array(imu_samples[1], "add_frame: imu_samples acc", (t_imu.shape[0], 3))
+        gyr = _validate.as_float64_array(imu_samples[2], "add_frame: imu_samples gyr", (t_imu.shape[0], 3))
+        if t_imu.shape[0] < 2:
+            raise ValueError("add_frame: imu_samples t: at least two IMU samples are needed between two frames")
         ids_in = np.asarray(landmark_ids)
         if ids_in.ndim != 1 or (ids_in.size and not np.issubdtype(ids_in.dtype, np.integer)):
             raise ValueError(f"add_frame: landmark_ids must be a 1-D integer array, got dtype {ids_in.dtype}, "
@@ -329,13 +366,19 @@ class SlidingWindowEstimator:
             raise ValueError("add_frame: landmark ids must be >= 0 (a new id starts a new track)")
         if np.unique(landmark_ids).size != landmark_ids.size:
             raise ValueError("add_frame: a landmark id appears twice in one frame; pass one observation per landmark")
-        uv = np.asarray(uv, np.float64)
+        uv = _validate.as_float64_array(uv, "add_frame: uv", finite=False)
         if uv.shape != (landmark_ids.shape[0], 2):
             raise ValueError(f"add_frame: uv must be (n, 2) for n landmark ids, got {uv.shape} for {landmark_ids.shape}")
         if not np.all(np.isfinite(uv)):
             raise ValueError("add_frame: uv contains non-finite observations")
         if not t > self.times[self.n - 1]:
             raise ValueError(f"add_frame: frame time {t} is not after the previous frame {self.times[self.n - 1]}")
+        # the segment must span [previous frame, t]; allow one sample interval (un-interpolated ends)
+        t_prev, slack = self.times[self.n - 1], float(np.median(np.diff(t_imu)))
+        if abs(t_imu[0] - t_prev) > slack or abs(t_imu[-1] - t) > slack:
+            raise ValueError(f"add_frame: imu_samples t spans [{float(t_imu[0])!r}, {float(t_imu[-1])!r}] s but must "
+                             f"run from the previous frame ({float(t_prev)!r} s) to this one ({t!r} s), within one "
+                             "sample interval (same clock and units as the frame times)")
         k = self.n  # new slot
         last = k - 1
         pre = _imu.preintegrate(t_imu, acc, gyr, self.sbs[last, 3:6], self.sbs[last, 6:9], self.noise)
@@ -452,14 +495,22 @@ class SlidingWindowEstimator:
                 continue
             if frames.size < self.cfg.min_views:
                 continue
-            X = triangulate([T_wc[j] for j in frames], self.obs_uv[s, frames])
+            while True:
+                X = triangulate([T_wc[j] for j in frames], self.obs_uv[s, frames])
+                # the point must lie in front of every camera and reproject within the gate
+                Xcs = np.array([T_wc[j][0].T @ (X - T_wc[j][1]) for j in frames])
+                with np.errstate(all="ignore"):  # a point at depth 0 is rejected below
+                    err = np.linalg.norm(Xcs[:, :2] / Xcs[:, 2:3] - self.obs_uv[s, frames], axis=1)
+                if (self.cfg.outlier_chi2 is None or frames.size <= self.cfg.min_views
+                        or not np.all(np.isfinite(err)) or err.max() <= self.cfg.max_reprojection):
+                    break
+                worst = int(np.argmax(err))  # drop the worst view from the track and try again
+                self.obs_mask[s, frames[worst]] = False
+                frames = np.delete(frames, worst)
             h = int(frames[0])
-            # the point must lie in front of every camera and reproject within the gate
-            Xcs = np.array([T_wc[j][0].T @ (X - T_wc[j][1]) for j in frames])
             if not (np.all(np.isfinite(Xcs)) and np.all(Xcs[:, 2] > self.cfg.min_depth)
                     and Xcs[0, 2] < self.cfg.max_depth):
                 continue
-            err = np.linalg.norm(Xcs[:, :2] / Xcs[:, 2:3] - self.obs_uv[s, frames], axis=1)
             if err.max() > self.cfg.max_reprojection:
                 continue
             Xc = Xcs[0]
@@ -506,6 +557,32 @@ class SlidingWindowEstimator:
     def state(self) -> WindowState:
         return WindowState(jnp.asarray(self.poses), jnp.asarray(self.sbs), jnp.asarray(self.inv_depth))
 
+    # ---- diagnostics -----------------------------------------------------------------
+    @property
+    def last_status(self) -> Status | None:
+        """Status of the latest window solve (``None`` before the first)."""
+        return Status(self.solve_status[-1]) if self.solve_status else None
+
+    def observability(self, **options):
+        """What the current window could not observe (eigen-analysis of its Hessian at the
+        current estimate): an :class:`jaxvio.observability.ObservabilityReport`, with the
+        options of :func:`jaxvio.observability.window_observability`.  The 4 gauge
+        directions (x, y, z, yaw) are expected to be undetermined; ``report.unobservable``
+        names what else is (``tilt``, ``scale``, ``inverse_depth``, blocks such as
+        ``acc_bias``)."""
+        return _observability.window_observability(self, **options)
+
+    def solve_summary(self) -> dict:
+        """The window solves so far: ``solves`` (total), ``failed`` (results discarded by
+        :func:`solve_failed`, previous state kept), ``converged`` (a ``CONVERGED_*``
+        status), and one count per :class:`jaxvio.solver.Status` name that occurred."""
+        st = np.asarray(self.solve_status, dtype=np.int64)
+        out = dict(solves=int(st.size), failed=int(self.n_failed_solves),
+                   converged=int(sum(Status(int(v)).converged for v in st)))
+        for v, c in zip(*np.unique(st, return_counts=True)):
+            out[Status(int(v)).name] = int(c)
+        return out
+
     def _solve(self):
         data = self.window_data()
         x0 = self.state()
@@ -518,8 +595,8 @@ class SlidingWindowEstimator:
         self.solve_iterations.append(int(res.iterations))
         self.cost_history.append((float(res.initial_cost), float(res.cost)))
         x = res.x
-        finite = all(np.all(np.isfinite(np.asarray(a))) for a in (x.poses, x.speed_bias, x.inv_depth))
-        if not finite or status == Status.NON_FINITE:
+        if solve_failed(res):
+            self.n_failed_solves += 1
             return  # keep the previous state: a failed solve never corrupts the window
         self.poses = np.array(x.poses)
         self.sbs = np.array(x.speed_bias)
@@ -530,8 +607,19 @@ class SlidingWindowEstimator:
         r, act = _visual_errors(self.problem, x, data)
         r, act = np.asarray(r).reshape(self.M, self.F), np.asarray(act).reshape(self.M, self.F)
         n_obs = act.sum(axis=1)
-        mean_err = np.where(n_obs > 0, (r * act).sum(axis=1) / np.maximum(n_obs, 1), 0.0)
-        bad |= self.lm_active & (mean_err > self.cfg.max_reprojection)
+        if self.cfg.outlier_chi2 is None:
+            mean_err = np.where(n_obs > 0, (r * act).sum(axis=1) / np.maximum(n_obs, 1), 0.0)
+            bad |= self.lm_active & (mean_err > self.cfg.max_reprojection)
+        else:
+            # a landmark whose *median* error is above the gate has a wrong depth (or host
+            # observation): dropped whole; in the others, single observations failing the
+            # chi-square test leave their track
+            srt = np.sort(np.where(act, r, np.inf), axis=1)
+            med = srt[np.arange(self.M), np.maximum(n_obs - 1, 0) // 2]  # lower median of the active ones
+            bad |= self.lm_active & (n_obs > 0) & (med > self.cfg.max_reprojection)
+            out = act & ~bad[:, None] & ((r * self.cfg.vis_sqrt_info) ** 2 > self.cfg.outlier_chi2)
+            self.obs_mask[out] = False
+            self.n_observations_rejected += int(out.sum())
         self.n_outliers_removed += int(bad.sum())
         for s in np.flatnonzero(bad):
             self._free(s)

@@ -15,8 +15,8 @@ prior), then prints four Markdown tables:
    back-substitution), the marginalization of the oldest frame.
 2. **Where the time goes in one LM iteration**: separately jitted pieces, each the
    median of ``--repeats`` runs (``block_until_ready``): residuals (IMU, visual,
-   prior), Jacobians (IMU and visual, analytic, vmapped; the prior's ``jacfwd``),
-   assembly (robust weighting and scatter-add into H_pp / H_pl / h_ll / b:
+   prior), Jacobians (IMU and visual, analytic, vmapped; the prior's ``J₀·D``),
+   assembly (robust weighting and block sums into H_pp / H_pl / h_ll / b:
    ``WindowProblem.assemble``, the second half of ``linearize``, fed with precomputed
    residuals and Jacobians), Schur reduction (``system.reduced(D)``), Cholesky of S, back-substitution,
    the trial cost ``F(x ⊞ δ)``.  An LM iteration is one damped solve + one trial cost,
@@ -58,7 +58,7 @@ from jax.scipy.linalg import cho_solve
 
 import jaxvio  # noqa: F401
 from jaxvio import sim
-from jaxvio.problem import FRAME_DIM
+from jaxvio.problem import FRAME_DIM, with_prior_gram
 from jaxvio.window import (SlidingWindowEstimator, WindowConfig, _solve_window, marginalize_oldest, solve_window,
                            window_tolerances)
 
@@ -132,7 +132,7 @@ def iteration_pieces(prob, x, d):
 
     def back_substitute(s, L, rhs, cinv):
         dp = cho_solve((L, True), rhs)
-        return jnp.concatenate([dp, cinv * (s.b[s.n_p:] - s.H_pl.T @ dp)])
+        return jnp.concatenate([dp, cinv * (s.b[s.n_p:] - s._rmatvec_pl(dp))])
 
     def trial_cost(x, d, dx):
         return prob.cost(prob.retract(x, dx), d)
@@ -157,8 +157,8 @@ def iteration_pieces(prob, x, d):
 
 PIECE_LABELS = dict(
     residuals="residuals (IMU + visual + prior)", jac_imu="Jacobians, IMU (analytic, vmapped, whitened)",
-    jac_vis="Jacobians, visual (analytic, vmapped)", jac_prior="Jacobian, prior (jacfwd, 165 columns)",
-    assemble="assembly (robust weights, scatter into H_pp / H_pl / h_ll / b)",
+    jac_vis="Jacobians, visual (analytic, vmapped)", jac_prior="Jacobian, prior (J₀·D, D block-diagonal)",
+    assemble="assembly (robust weights, block sums into H_pp / H_pl / h_ll / b, prior Dᵀ(J₀ᵀJ₀)D)",
     reduce="Schur reduction `system.reduced(D)`", chol="Cholesky of S (165x165)",
     back="back-substitution (cho_solve + landmarks)", trial="trial cost F(x ⊞ δ) (retract + residuals)")
 LIN_PIECES = ("residuals", "jac_imu", "jac_vis", "jac_prior", "assemble")
@@ -277,6 +277,7 @@ def main():
     a = ap.parse_args()
     est, _ = build_window()
     (x, d), prob = est.last_input, est.problem
+    d = with_prior_gram(d)  # J₀ᵀJ₀ formed once, as the solve does before its loop
     n_frames = int(np.asarray(d.frame_mask).sum())
     _, act = prob.visual_residuals(x, d)
     n_vis = int(np.asarray(act).sum())

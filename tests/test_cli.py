@@ -1,3 +1,6 @@
+import json
+import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -5,7 +8,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from jaxvio import cli
+from jaxvio.datasets import euroc
+
 ROOT = Path(__file__).resolve().parent.parent
+SEGMENT = euroc.DATA_DIR / "V1_02_segment"
+COMMANDS = ("demo", "simulate", "run", "fit", "check", "bench")
 
 
 def run_cli(*args, cwd=None):
@@ -16,8 +24,17 @@ def run_cli(*args, cwd=None):
 def test_help_lists_commands():
     r = run_cli("--help")
     assert r.returncode == 0
-    for cmd in ("demo", "fit", "check", "bench"):
+    for cmd in COMMANDS:
         assert cmd in r.stdout
+
+
+@pytest.mark.parametrize("cmd", COMMANDS)
+def test_every_command_has_help(cmd, capsys):
+    with pytest.raises(SystemExit) as e:
+        cli.main([cmd, "--help"])
+    assert e.value.code == 0
+    out = capsys.readouterr().out
+    assert out.startswith(f"usage: jaxvio {cmd}") and "options:" in out
 
 
 def test_no_command_prints_help_and_fails():
@@ -71,3 +88,95 @@ def test_check_passes():
     r = run_cli("check")
     assert r.returncode == 0, r.stdout + r.stderr
     assert "all Jacobians agree" in r.stdout
+
+
+def test_bench_rejects_an_unknown_benchmark():
+    r = run_cli("bench", "nosuchbench")
+    assert r.returncode == 2 and "invalid choice: 'nosuchbench'" in r.stderr
+
+
+def _table(out):
+    """The ATE/RPE rows of demo.report: name -> [ATE SE(3), ATE 4-DoF, ATE max, RPE trans, RPE rot]."""
+    return {line.split("|")[1].strip(): [float(v) for v in line.split("|")[2:-1]]
+            for line in out.splitlines() if line.startswith("| jaxvio VIO") or line.startswith("| IMU dead")}
+
+
+def _check_run_outputs(out_dir, n_frames):
+    tum = euroc.read_tum(out_dir / "trajectory_tum.txt")
+    gt = euroc.read_tum(out_dir / "groundtruth_tum.txt")
+    assert len(tum) == n_frames and np.array_equal(tum.timestamps_ns, gt.timestamps_ns)
+    m = json.loads((out_dir / "metrics.json").read_text())
+    for key in ("sequence", "initialization", "vio", "dead_reckoning", "bias", "timings_s", "settings"):
+        assert key in m, key
+    assert m["sequence"]["frames"] == n_frames
+    assert (out_dir / "trajectory.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    return tum, m
+
+
+@pytest.mark.slow
+def test_simulate_then_run_on_the_folder(tmp_path):
+    r = run_cli("simulate", "--out", str(tmp_path / "sim"), "--duration", "0.5", "--seed", "2")
+    assert r.returncode == 0, r.stderr
+    assert "16 frames at 30 Hz" in r.stdout
+    mav0 = tmp_path / "sim" / "mav0"
+    for f in ("imu0/data.csv", "imu0/sensor.yaml", "state_groundtruth_estimate0/data.csv", "cam0/sensor.yaml",
+              "cam0/data.csv", "features/data.csv", "jaxvio.yaml"):
+        assert (mav0 / f).is_file(), f
+    r = run_cli("run", str(tmp_path / "sim"), "--out", str(tmp_path / "out"))
+    assert r.returncode == 0, r.stderr
+    assert "features from" in r.stdout and "frame 15/15" in r.stdout
+    rows = _table(r.stdout)
+    assert rows["jaxvio VIO"][1] < 0.05, r.stdout  # ATE 4-DoF [m]
+    tum, m = _check_run_outputs(tmp_path / "out", 16)
+    assert tum.timestamps_ns[0] == 0 and tum.timestamps_ns[-1] == 500_000_000
+    assert m["sequence"]["synthetic_features"] is False and m["settings"]["seed"] == 0
+
+
+@pytest.mark.slow
+def test_run_on_the_shipped_euroc_segment(tmp_path):
+    r = run_cli("run", str(SEGMENT), "--out", str(tmp_path / "out"), "--start", "motion", "--duration", "1")
+    assert r.returncode == 0, r.stderr
+    out = r.stdout
+    assert "flat layout, ground truth gt0.csv" in out and "synthetic features (seed 0" in out
+    assert "RPE 0.5 s trans." in out and "biases at the last frame" in out
+    rows = _table(out)
+    assert set(rows) == {"jaxvio VIO", "IMU dead reckoning"} and all(np.isfinite(v).all() for v in rows.values())
+    assert rows["jaxvio VIO"][1] < 0.05, out
+    tum, m = _check_run_outputs(tmp_path / "out", 21)
+    # stamps are EuRoC's own nanoseconds: the frames sit on ground-truth rows
+    gt = euroc.read_groundtruth(SEGMENT / "gt0.csv")
+    assert np.isin(tum.timestamps_ns, gt.timestamps_ns).all()
+    assert m["vio"]["ate_4dof"]["trans_m"]["rmse"] == pytest.approx(rows["jaxvio VIO"][1], abs=1e-4)
+    assert m["bias"]["source"] == "ground truth" and m["sequence"]["frame_selection"]["start"] == "motion"
+
+
+def test_run_on_a_missing_folder_fails_clearly(tmp_path):
+    r = run_cli("run", str(tmp_path / "nowhere"))
+    assert r.returncode == 2
+    assert r.stderr.startswith("jaxvio run: error: ") and "nowhere: not found; expected a sequence folder" in r.stderr
+
+
+def test_run_on_a_malformed_csv_names_file_and_line(tmp_path):
+    seq = tmp_path / "V1_02"
+    shutil.copytree(SEGMENT, seq)
+    os.chmod(seq / "imu0.csv", 0o644)
+    lines = (seq / "imu0.csv").read_text().splitlines()
+    fields = lines[5].split(",")
+    fields[2] = "0.01x"  # line 6, column 3 (w_RS_S_y)
+    lines[5] = ",".join(fields)
+    (seq / "imu0.csv").write_text("\n".join(lines) + "\n")
+    r = run_cli("run", str(seq), "--out", str(tmp_path / "out"))
+    assert r.returncode == 2
+    assert r.stderr.startswith("jaxvio run: error: ") and "imu0.csv:6: column 3: cannot parse '0.01x'" in r.stderr
+    assert not (tmp_path / "out").exists()
+
+
+def test_run_and_simulate_reject_bad_options(tmp_path):
+    r = run_cli("run", str(SEGMENT), "--duration", "-2")
+    assert r.returncode == 2 and "jaxvio run: error: --duration must be positive" in r.stderr
+    r = run_cli("run", str(SEGMENT), "--start", "soon")
+    assert r.returncode == 2 and "expected a number of seconds or 'motion'" in r.stderr
+    r = run_cli("simulate", "--out", str(tmp_path / "s"), "--scenario", "spiral")
+    assert r.returncode == 2 and "invalid choice: 'spiral'" in r.stderr
+    r = run_cli("simulate", "--duration", "1")
+    assert r.returncode == 2 and "--out" in r.stderr

@@ -146,8 +146,8 @@ def test_wrong_shapes_name_the_argument():
         least_squares(f, np.zeros(3), jac=lambda p: jnp.eye(2))
     with pytest.raises(ValueError, match="manifold"):
         least_squares(f, np.zeros(3), manifolds=SO3)
-    with pytest.raises(TypeError, match="float32"):
-        least_squares(f, np.zeros(3, dtype=np.float32))
+    with pytest.raises(ValueError, match="x0 must hold real numbers"):  # float32 is widened: test_precision.py
+        least_squares(f, np.zeros(3, dtype=np.complex128))
     with pytest.raises(ValueError, match="method"):
         least_squares(f, np.zeros(3), method="bfgs")
     with pytest.raises(ValueError, match="strategy"):

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from jaxvio import robust, sim
-from jaxvio.problem import FRAME_DIM, Prior, WindowProblem
+from jaxvio.problem import FRAME_DIM, Prior, WindowProblem, with_prior_gram
 from jaxvio.solver import Status
 from jaxvio.window import (SlidingWindowEstimator, WindowConfig, _solve_window, marginalize_oldest, solve_window,
                            window_tolerances)
@@ -61,6 +61,29 @@ def test_assembly_equals_autodiff_normal_equations(full_window):
     np.testing.assert_allclose(H[np.ix_(live, live)], H_ad[np.ix_(live, live)], atol=1e-12 * scale)
     np.testing.assert_allclose(b[live], b_ad[live], atol=1e-12 * np.abs(b_ad).max())
     np.testing.assert_allclose(float(cost), 0.5 * float(jnp.sum(f(jnp.zeros(n)) ** 2)), rtol=1e-12)
+
+
+def test_prior_jacobian_equals_jacfwd_away_from_linearization_point(full_window):
+    """J₀·blockdiag(I, J_r⁻¹(φ_k), I) against jax.jacfwd, with rotations 0.3 rad off x_lin."""
+    est = full_window
+    x, d = est.state(), est.window_data()
+    rng = np.random.default_rng(0)
+    dx = np.zeros(FRAME_DIM * est.F + est.M)
+    dx[: FRAME_DIM * est.F] = 0.3 * rng.normal(size=FRAME_DIM * est.F)
+    x = WindowProblem().retract(x, jnp.asarray(dx))
+    prob = WindowProblem()
+    n_p = FRAME_DIM * est.F
+    J_ad = jax.jacfwd(lambda e: prob.prior_residual(prob.retract(x, jnp.concatenate([e, jnp.zeros(est.M)])), d))(
+        jnp.zeros(n_p))
+    J = prob.prior_jacobian(x, d)
+    assert np.abs(np.asarray(J) - np.asarray(d.prior.J)).max() > 1e-3 * np.abs(np.asarray(d.prior.J)).max()
+    np.testing.assert_allclose(np.asarray(J), np.asarray(J_ad), atol=1e-12 * np.abs(np.asarray(J_ad)).max())
+    # the solve's path: J₀ᵀJ₀ formed once (with_prior_gram), then Dᵀ(J₀ᵀJ₀)D per linearization
+    s1, c1 = prob.linearize(x, d)
+    s2, c2 = prob.linearize(x, with_prior_gram(d))
+    np.testing.assert_allclose(np.asarray(s2.H_pp), np.asarray(s1.H_pp), atol=1e-12 * np.abs(np.asarray(s1.H_pp)).max())
+    np.testing.assert_allclose(np.asarray(s2.b), np.asarray(s1.b), rtol=0, atol=0)
+    assert float(c1) == float(c2)
 
 
 def test_schur_solve_equals_dense_solve(full_window):

@@ -189,12 +189,18 @@ class SensorConfig:
         from .. import so3
 
         R = self.T_BS[:3, :3]
+        if np.abs(R.T @ R - np.eye(3)).max() > 1e-6 or np.linalg.det(R) <= 0:
+            raise ValueError(f"{self.path}: T_BS's upper-left 3x3 block is not a rotation matrix "
+                             "(orthonormal, det +1, to 1e-6); check the matrix data")
         return np.concatenate([self.T_BS[:3, 3], np.asarray(so3.from_matrix(R), dtype=np.float64)])
 
     def imu_noise(self):
         """The IMU noise model as a ``jaxvio.imu.ImuNoise`` (continuous densities)."""
         if self.gyroscope_noise_density is None:
             raise ValueError(f"{self.path}: not an IMU sensor file (no noise densities)")
+        for key in ("gyroscope_random_walk", "accelerometer_noise_density", "accelerometer_random_walk"):
+            if getattr(self, key) is None:
+                raise ValueError(f"{self.path}: {key} is missing; an IMU sensor file needs all four noise values")
         from ..imu import ImuNoise
 
         return ImuNoise(
@@ -291,6 +297,20 @@ def _timestamps(values, path, linenos, t0_ns, check_monotonic):
     return ts, t, t0
 
 
+def _check_quaternions(q: np.ndarray, path, linenos, order: str) -> None:
+    """``ValueError`` naming the line of the first quaternion whose norm is off 1 by more than 1e-3.
+
+    Files carry 6-9 digits (EuRoC ground truth is off unit norm by up to 2e-5); a
+    norm far from 1 means a wrong column layout or a broken row, not round-off.
+    """
+    norms = np.linalg.norm(q, axis=1)
+    bad = np.flatnonzero(np.abs(norms - 1.0) > 1e-3)
+    if bad.size:
+        i = int(bad[0])
+        raise ValueError(f"{path}:{linenos[i]}: the quaternion {order} has norm {norms[i]:.6g}, not a rotation "
+                         f"({bad.size} such row(s)); check the column order")
+
+
 def read_imu(path: PathLike, t0_ns: int | None = None, check_monotonic: bool = True) -> ImuData:
     """Read an ASL ``imu0/data.csv`` (7 columns: ns, gyro xyz, acc xyz).
 
@@ -310,6 +330,7 @@ def read_groundtruth(path: PathLike, t0_ns: int | None = None, check_monotonic: 
     """
     firsts, x, linenos, width = _read_table(path, (17, 8), ",", True)
     ts, t, t0 = _timestamps(firsts, path, linenos, t0_ns, check_monotonic)
+    _check_quaternions(x[:, 3:7], path, linenos, "q_RS [w, x, y, z] (columns 5-8)")
     c = lambda a, b: np.ascontiguousarray(x[:, a:b])  # noqa: E731
     if width == 17:
         v, bg, ba = c(7, 10), c(10, 13), c(13, 16)
@@ -349,6 +370,7 @@ def read_tum(path: PathLike, t0_ns: int | None = None, check_monotonic: bool = T
     ns = [_seconds_to_ns(tok, path, ln) for tok, ln in zip(firsts, linenos)]
     ts, t, t0 = _timestamps(ns, path, linenos, t0_ns, check_monotonic)
     q = np.ascontiguousarray(x[:, [6, 3, 4, 5]])
+    _check_quaternions(q, path, linenos, "qx qy qz qw (columns 5-8)")
     return TumTrajectory(ts, t, np.ascontiguousarray(x[:, 0:3]), q, t0, str(path))
 
 

@@ -45,6 +45,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .. import validate as _validate
+
 __all__ = [
     "NistProblem",
     "names",
@@ -471,8 +473,13 @@ def residual_with_args(problem: NistProblem | str) -> tuple[Callable, Callable, 
 
 
 def rss(problem: NistProblem | str, b) -> float:
-    """Residual sum of squares ``sum_i (model(b, x_i) - y_i)^2`` (no factor 1/2)."""
-    r = residual(problem)(b)
+    """Residual sum of squares ``sum_i (model(b, x_i) - y_i)^2`` (no factor 1/2).
+
+    ``b`` must be ``n_params`` finite real numbers (``ValueError`` otherwise).
+    """
+    p = _as_problem(problem)
+    b = _validate.as_float64_array(b, "b", (p.n_params,))
+    r = residual(p)(b)
     return float(jnp.sum(r * r))
 
 

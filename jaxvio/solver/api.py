@@ -1,10 +1,12 @@
 """``least_squares``: the one entry point to every solver in jaxvio.
 
 Validation happens here, at the Python boundary (shapes, dtypes, finiteness of
-the start); everything after it runs in one jitted ``lax.while_loop``.  The jitted
-program is cached on the residual function, the method and ``max_iterations``:
-calling again with new data of the same shapes (through ``args``) or new
-tolerances does not recompile.
+the start, unit quaternions of ``SO3``/``POSE`` leaves; see ``docs/validation.md``);
+everything after it runs in one jitted ``lax.while_loop``.  Real inputs of any
+precision are widened to float64 (a copy); with JAX's 64-bit mode off it refuses
+to run.  The jitted program is cached on the residual function, the method and
+``max_iterations``: calling again with new data of the same shapes (through
+``args``) or new tolerances does not recompile.
 """
 
 from __future__ import annotations
@@ -19,6 +21,8 @@ from . import damping as _damping
 from . import dogleg as _dogleg
 from . import linesearch as _linesearch
 from . import lm as _lm
+from .. import validate as _validate
+from ..manifold import POSE, SO3
 from .common import Tolerances
 from .problem import DenseProblem, make_problem
 from .result import Result
@@ -45,21 +49,25 @@ def _probe(problem: DenseProblem, x, data):
 
 
 def _as_float_tree(tree, name):
-    def conv(leaf):
-        a = np.asarray(leaf)
-        if a.dtype == object or not np.issubdtype(a.dtype, np.number):
-            raise TypeError(f"{name} must contain numeric arrays, got a leaf of dtype {a.dtype}")
-        if np.issubdtype(a.dtype, np.floating) and a.dtype != np.float64:
-            raise TypeError(
-                f"{name} has a {a.dtype} leaf; jaxvio estimates in float64 — pass float64 arrays "
-                "(e.g. np.asarray(x, dtype=np.float64))"
-            )
-        a = a.astype(np.float64) if not np.issubdtype(a.dtype, np.floating) else a
-        if not np.all(np.isfinite(a)):
-            raise ValueError(f"{name} contains non-finite values (NaN or inf)")
-        return jnp.array(a)  # a copy: the caller's array is never touched
+    """A copy of ``tree`` with every leaf a float64 array (float32, integers widened exactly)."""
+    leaves, treedef = jax.tree_util.tree_flatten(tree)
+    out = [_validate.as_float64_array(leaf, name if len(leaves) == 1 else f"{name} leaf {i}")
+           for i, leaf in enumerate(leaves)]
+    return jax.tree_util.tree_unflatten(treedef, out)
 
-    return jax.tree_util.tree_map(conv, tree)
+
+def _unit_rotations(x0, manifolds):
+    """Normalize the quaternion of every ``SO3`` / ``POSE`` leaf (warn when off, error when far)."""
+    leaves, treedef = jax.tree_util.tree_flatten(x0)
+    for i, (leaf, m) in enumerate(zip(leaves, manifolds)):
+        where = "x0" if len(leaves) == 1 else f"x0 leaf {i}"
+        if m == SO3:
+            leaves[i] = _validate.unit_quaternions(leaf, where, stacklevel=4)
+        elif m == POSE:
+            leaf = leaf.copy()
+            leaf[3:7] = _validate.unit_quaternions(leaf[3:7], f"{where} (pose [p, q]) quaternion", stacklevel=4)
+            leaves[i] = leaf
+    return jax.tree_util.tree_unflatten(treedef, leaves)
 
 
 def least_squares(
@@ -89,7 +97,10 @@ def least_squares(
       residual_fn: ``residual_fn(x, *args)`` → residuals, shape ``(m,)`` (each entry
         its own block) or ``(K, d)`` (``K`` blocks of dimension ``d``; the robust
         kernel acts on each block's squared norm).
-      x0: starting point, an array or a pytree of arrays (float64).
+      x0: starting point, an array or a pytree of arrays (real; float32 and integers
+        are widened to float64).  A leaf on the ``SO3`` / ``POSE`` manifold must hold a
+        unit quaternion: within 1e-6 of unit norm it is normalized silently, within
+        1e-2 with a :class:`~jaxvio.validate.QuaternionNormWarning`, else ``ValueError``.
       args: extra arguments (data) passed to ``residual_fn`` and ``jac``; traced,
         so new data of the same shapes reuses the compiled solver.
       method: ``"lm"`` (default), ``"dogleg"``, ``"gauss_newton"`` (``"gn"``),
@@ -116,8 +127,9 @@ def least_squares(
       ``status`` (:class:`~jaxvio.solver.result.Status`), ``message`` and ``trace``.
 
     Raises:
-      ValueError / TypeError naming the argument for bad input, and ValueError
-      when the residual is non-finite at ``x0``.
+      ValueError naming the argument for bad input (TypeError for a wrong kind of
+      object: a non-callable ``residual_fn``, ``args`` not a tuple), ValueError when
+      the residual is non-finite at ``x0``, RuntimeError with JAX's 64-bit mode off.
     """
     if not callable(residual_fn):
         raise TypeError("residual_fn must be callable as residual_fn(x, *args)")
@@ -137,9 +149,12 @@ def least_squares(
     if not isinstance(args, tuple):
         raise TypeError("args must be a tuple of extra arguments for residual_fn")
 
+    _validate.require_x64("least_squares")
     x0 = _as_float_tree(x0, "x0")
     args = _as_float_tree(args, "args") if args else ()
     problem = make_problem(residual_fn, x0, jac=jac, manifolds=manifolds, kernel=loss, robust_mode=robust_mode)
+    x0 = jax.tree_util.tree_map(jnp.asarray, _unit_rotations(x0, problem.manifolds))
+    args = jax.tree_util.tree_map(jnp.asarray, args)
 
     # Shapes, checked without running anything.
     try:
@@ -157,7 +172,7 @@ def least_squares(
         if not ok:
             raise ValueError(f"jac returned shape {j_shape}; expected ({K * d}, {n}) or ({K}, {d}, {n})")
     if sqrt_info is not None:
-        sqrt_info = _as_float_tree(sqrt_info, "sqrt_info")
+        sqrt_info = jnp.asarray(_validate.as_float64_array(sqrt_info, "sqrt_info"))
         if sqrt_info.shape not in ((d, d), (K, d, d)):
             raise ValueError(f"sqrt_info has shape {sqrt_info.shape}; expected ({d}, {d}) or ({K}, {d}, {d})")
     data = (args, sqrt_info)

@@ -41,12 +41,19 @@ def tree_select(pred, a, b):
     return jax.tree_util.tree_map(lambda u, v: jnp.where(pred, u, v), a, b)
 
 
-def initial_status(grad_inf, cost, tol: Tolerances):
-    return jnp.where(
+def initial_status(grad_inf, cost, tol: Tolerances, finite=True):
+    """Status before the first iteration.
+
+    ``finite`` is false when the linearization at ``x0`` (``H``, ``b``) is not finite,
+    e.g. a residual that is finite at ``x0`` but has an infinite derivative there: the
+    loop then does not run (``NON_FINITE``, ``x = x0``), since no step can be formed.
+    """
+    s = jnp.where(
         grad_inf <= tol.gtol,
         Status.CONVERGED_GRADIENT,
         jnp.where(cost <= 0.5 * tol.cost_tol**2, Status.CONVERGED_COST, Status.RUNNING),
-    ).astype(jnp.int32)
+    )
+    return jnp.where(finite & jnp.isfinite(cost), s, Status.NON_FINITE).astype(jnp.int32)
 
 
 def after_step_status(*, k, max_iterations, accepted, small_step, grad_inf, cost, old_cost, tol: Tolerances,

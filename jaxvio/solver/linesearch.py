@@ -10,6 +10,12 @@ backtracking (Armijo: ``F(x ⊞ αd) ≤ F(x) + c₁ α gᵀd``, ``c₁ = 1e-4``
 * ``"gauss_newton"``: ``H d = −g`` with ``H = JᵀJ`` (seed eq. 8), ``α = 1`` first.
 * ``"newton"``: ``∇²F d = −g`` with the exact Hessian of the cost (seed eq. 3),
   falling back to ``−g`` where ``∇²F`` is not positive definite.
+
+Safety: a non-finite linearization at ``x0`` stops at once (``NON_FINITE``); trial
+points with a NaN/Inf cost fail the Armijo test and ``α`` is halved.  A step that is
+small only because the halvings ran out (no finite, decreasing point was found) is a
+``LINE_SEARCH_FAILED``, not a converged step; the step test ``‖δ‖ ≤ ε₂(‖x‖ + ε₂)``
+converges when the full first trial ``α₀ d`` is that small, or an accepted step is.
 """
 
 from __future__ import annotations
@@ -29,7 +35,8 @@ def solve(problem, x0, data, tol: Tolerances, *, method: str, max_iterations: in
     lin = problem.exact_system if method == "newton" else problem.linearize
     system, cost = lin(x0, data)
     g_inf = jnp.max(jnp.abs(system.b))
-    state = dict(x=x0, cost=cost, system=system, k=jnp.int32(0), status=initial_status(g_inf, cost, tol),
+    state = dict(x=x0, cost=cost, system=system, k=jnp.int32(0),
+                 status=initial_status(g_inf, cost, tol, all_finite(system)),
                  solves=jnp.int32(0), accepted=jnp.int32(0), g_inf=g_inf, trace=Trace.empty(max_iterations))
 
     def direction(sys):
@@ -60,7 +67,8 @@ def solve(problem, x0, data, tol: Tolerances, *, method: str, max_iterations: in
         found = jnp.isfinite(Fa) & (Fa <= F + C1 * a * slope)
         h = a * d
         step = jnp.linalg.norm(h)
-        small = step <= tol.xtol * (problem.norm(x) + tol.xtol)
+        eps = tol.xtol * (problem.norm(x) + tol.xtol)
+        small = (jnp.linalg.norm(a0 * d) <= eps) | (found & (step <= eps))
         x_new = problem.retract(x, h)
         want = found & ~small
         new_sys, F_lin = jax.lax.cond(want, lambda: lin(x_new, data), lambda: (sys, F))

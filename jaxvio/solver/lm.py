@@ -9,6 +9,20 @@ One iteration, all inside ``lax.while_loop``:
    ``ρ = −∞`` (rejected like any bad step),
 4. accepted: move and re-linearize; rejected: keep ``x`` *and its linearization*,
 5. update ``μ`` (strategy) and run the stopping tests.
+
+Safety (everything stays inside ``jit``; ``x`` is only ever replaced by a point whose
+cost and linearization are finite, so it never holds NaN):
+
+* a non-finite linearization at ``x0`` stops before the first iteration (``NON_FINITE``);
+* a *bad trial* (failed Cholesky, non-finite step, cost or new linearization) is a
+  rejected step after which ``μ`` at least doubles, whatever the strategy (gavin1's
+  cap of 1e7 and gavin2's ``λ + |ΔF|/α`` would otherwise stall or turn NaN); so
+  repeated failures end at ``mu_max`` with ``DAMPING_LIMIT``, never in a NaN ``μ``;
+* the step test ``‖δ‖ ≤ ε₂(‖x‖ + ε₂)`` and the predicted-decrease test count as
+  convergence only for a finite trial: a step that shrank (and a model decrease
+  ``≈ ‖b‖²/μ`` that vanished) because every trial was NaN is not a solution;
+* ``μ₀ = τ · max diag H`` falls back to ``τ`` when that is not positive (an all-zero
+  Gauss-Newton Hessian, e.g. Triggs-clipped outliers), so damping can grow.
 """
 
 from __future__ import annotations
@@ -27,9 +41,10 @@ def solve(problem, x0, data, tol: Tolerances, *, strategy: Strategy, max_iterati
     system, cost = problem.linearize(x0, data)
     g_inf = jnp.max(jnp.abs(system.b))
     mu0 = strategy.initial(tol.tau, system.diag())
+    mu0 = jnp.where(mu0 > 0, mu0, tol.tau)
     state = dict(
         x=x0, cost=cost, system=system, mu=mu0, nu=jnp.asarray(2.0), k=jnp.int32(0),
-        status=initial_status(g_inf, cost, tol), solves=jnp.int32(0), accepted=jnp.int32(0),
+        status=initial_status(g_inf, cost, tol, all_finite(system)), solves=jnp.int32(0), accepted=jnp.int32(0),
         g_inf=g_inf, trace=Trace.empty(max_iterations),
     )
 
@@ -38,7 +53,7 @@ def solve(problem, x0, data, tol: Tolerances, *, strategy: Strategy, max_iterati
         D = strategy.damping(s["mu"], sys.diag())
         dx, ok = sys.solve(D)
         step = jnp.linalg.norm(dx)
-        small = ok & (step <= tol.xtol * (problem.norm(x) + tol.xtol))
+        small = step <= tol.xtol * (problem.norm(x) + tol.xtol)
         x_new = problem.retract(x, dx)
         F_new = problem.cost(x_new, data)
         alpha = jnp.asarray(1.0)
@@ -55,7 +70,9 @@ def solve(problem, x0, data, tol: Tolerances, *, strategy: Strategy, max_iterati
             F_new = problem.cost(x_new, data)
             step = jnp.linalg.norm(dx)
         pred = 0.5 * jnp.dot(dx, D * dx + sys.b)  # seed eq. 11
-        rho = jnp.where(ok & jnp.isfinite(F_new) & (pred > 0), (F - F_new) / pred, -jnp.inf)
+        finite = ok & jnp.isfinite(F_new)  # the trial point exists
+        small = small & finite
+        rho = jnp.where(finite & (pred > 0), (F - F_new) / pred, -jnp.inf)
         want = (rho > strategy.threshold) & ~small
         new_sys, F_lin = jax.lax.cond(
             want, lambda: problem.linearize(x_new, data), lambda: (sys, F)
@@ -65,12 +82,14 @@ def solve(problem, x0, data, tol: Tolerances, *, strategy: Strategy, max_iterati
         x = tree_select(accept, x_new, x)
         sys = tree_select(accept, new_sys, sys)
         F_next = jnp.where(accept, F_lin, F)
-        mu, nu = strategy.update(s["mu"], s["nu"], rho, accept, alpha, F_new - F)
+        mu, nu = strategy.update(s["mu"], s["nu"], rho, accept, alpha, jnp.where(finite, F_new - F, 0.0))
+        bad = ~finite | (want & ~accept)  # failed solve, NaN/Inf trial or new linearization
+        mu = jnp.where(bad, jnp.maximum(mu, 2.0 * s["mu"]), mu)
         g_inf = jnp.max(jnp.abs(sys.b))
         status = after_step_status(
             k=s["k"], max_iterations=max_iterations, accepted=accept, small_step=small, grad_inf=g_inf,
             cost=F_next, old_cost=F, tol=tol, diverged=~jnp.isfinite(mu) | (mu > tol.mu_max),
-            predicted=jnp.where(ok, pred, -1.0),
+            predicted=jnp.where(finite, pred, -1.0),  # a NaN trial says nothing about the model
         )
         solves = s["solves"] + 1
         trace = s["trace"].record(

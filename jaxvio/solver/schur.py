@@ -18,10 +18,12 @@ and solves ``S`` by a dense Cholesky (:func:`jaxvio.solver.linear.cholesky_solve
 A landmark block that is not positive definite after damping gets ``C⁻¹ = 0``: that
 landmark is held fixed for the step (for ``b = 1``: ``c ≤ 0``).
 
-The coupling ``H_pl`` is either
+The coupling ``H_pl`` is one of
 
-* a dense ``(n_p, M·b)`` array (the window: every landmark touches up to 12 frame
-  columns through its host and target poses), or
+* a dense ``(n_p, M·b)`` array;
+* a :class:`LeadingRowsCross`: dense, but only the first ``k`` rows of each block
+  row are nonzero (the window: every landmark touches the 6 pose entries of up to
+  F frames through its host and target poses, never velocities or biases);
 * a :class:`BlockSparseCross`: one ``r × b`` block per measurement, at block row
   ``row[k]`` (e.g. camera ``k``'s 9 columns) and landmark ``col[k]`` (bundle
   adjustment, where each observation couples one camera with one point).  The
@@ -44,7 +46,7 @@ from jax.scipy.linalg import cho_solve
 
 from .linear import cholesky_solve
 
-__all__ = ["SchurSystem", "BlockSparseCross", "DenseCross", "landmark_pairs", "pair_layout", "block_inverse"]
+__all__ = ["SchurSystem", "BlockSparseCross", "DenseCross", "LeadingRowsCross", "landmark_pairs", "pair_layout", "block_inverse"]
 
 
 # ----------------------------------------------------------------------------- landmark blocks
@@ -253,8 +255,45 @@ class BlockSparseCross:
         return out.reshape(R * r, M * b)
 
 
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class LeadingRowsCross:
+    """``H_pl`` whose block rows are zero below their first ``k`` rows.
+
+    ``H (R, k, M·b)``: rows ``r·i … r·i+k−1`` of ``H_pl`` (``r = n_p / R``); the other
+    ``r − k`` rows of each block row are zero.  The window's frames are such rows: a
+    landmark couples only to the 6 pose entries ``[δp, δθ]`` of a 15-dim frame, never
+    to its velocity or biases, so the Schur product ``H_pl C⁻¹ H_plᵀ`` needs
+    ``(R·k)²`` entries instead of ``n_p²`` (``(66/165)² ≈ 1/6`` of the FLOPs).
+    """
+
+    H: jnp.ndarray
+
+    def _sizes(self, n_p):
+        R, k, _ = self.H.shape
+        return R, k, n_p // R
+
+    def matvec(self, v, n_p):
+        R, k, r = self._sizes(n_p)
+        y = self.H @ v  # (R, k)
+        return jnp.zeros((R, r), y.dtype).at[:, :k].set(y).reshape(-1)
+
+    def rmatvec(self, v, M):
+        R, k, _ = self.H.shape
+        return jnp.einsum("rkm,rk->m", self.H, v.reshape(R, -1)[:, :k])
+
+    def gram(self, Cinv, n_p):
+        R, k, r = self._sizes(n_p)
+        G = DenseCross(self.H.reshape(R * k, -1)).gram(Cinv).reshape(R, k, R, k)
+        return jnp.zeros((R, r, R, r), G.dtype).at[:, :k, :, :k].set(G).reshape(n_p, n_p)
+
+    def dense(self, n_p, M):
+        R, k, r = self._sizes(n_p)
+        return jnp.zeros((R, r, self.H.shape[2]), self.H.dtype).at[:, :k].set(self.H).reshape(n_p, -1)
+
+
 def _cross(H_pl):
-    return H_pl if isinstance(H_pl, (BlockSparseCross, DenseCross)) else DenseCross(H_pl)
+    return H_pl if isinstance(H_pl, (BlockSparseCross, DenseCross, LeadingRowsCross)) else DenseCross(H_pl)
 
 
 # ----------------------------------------------------------------------------- the system
@@ -265,8 +304,8 @@ def _cross(H_pl):
 class SchurSystem:
     """Normal equations ``H δ = b`` with block-diagonal landmarks (see the module doc).
 
-    ``H_pp (n_p, n_p)``; ``H_pl`` a dense ``(n_p, M·b)`` array or a
-    :class:`BlockSparseCross`; ``H_ll`` ``(M,)`` (1×1 blocks) or ``(M, b, b)``;
+    ``H_pp (n_p, n_p)``; ``H_pl`` a dense ``(n_p, M·b)`` array, a
+    :class:`LeadingRowsCross` or a :class:`BlockSparseCross`; ``H_ll`` ``(M,)`` (1×1 blocks) or ``(M, b, b)``;
     ``b (n_p + M·b,)`` ordered ``[b_p, b_l]``.  Implements the system protocol of
     :mod:`jaxvio.solver.linear` (``diag``, ``gradient``, ``matvec``, ``solve``).
     """

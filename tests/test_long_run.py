@@ -1,0 +1,109 @@
+"""Ten minutes of simulated flight through the estimator: no recompilation, no growth.
+
+The standard sequence (30 laps of the 20 s ellipse) with the camera at 5 Hz instead of
+30 Hz and the small window of tests/test_window.py (7 frames, 60 landmarks, 8 LM
+iterations), so that 3000 frames fit the CI budget.  After a warm-up (the first
+minute: every jitted kernel compiled, the window full, the landmark slots in use)
+the test checks, to the end:
+
+* no jitted kernel compiles again: the window solve, the marginalization, the
+  preintegration (one program per segment-length bucket), the frame drop;
+* internal buffers keep their size: per-slot arrays, IMU segments, the landmark map
+  (``slot_of`` at most ``max_landmarks``), the prior; JAX holds no more live arrays;
+* memory: Python allocations (``tracemalloc``) grow by less than 2 kB per frame —
+  what the per-frame *outputs* take (``online`` and ``final`` estimates, one status,
+  iteration count, time and cost pair per solve), which are the estimator's result
+  and are meant to grow; the resident set size grows by less than 64 MB;
+* the state stays finite and the online estimate on track.
+
+Measured (2-core CPU): 64 ms per frame after warm-up, 3.7 min in all; ATE 4-DoF RMSE
+0.39 m over the 10 minutes (bound 1 m); Python heap +1.1 kB per frame (the outputs);
+RSS +15 MB; one compiled program per kernel (three preintegration buckets).
+"""
+
+import gc
+import os
+import time
+import tracemalloc
+
+import jax
+import numpy as np
+import pytest
+
+from jaxvio import eval as _eval
+from jaxvio import imu as _imu
+from jaxvio import sim
+from jaxvio import window as _window
+from jaxvio.window import SlidingWindowEstimator, WindowConfig
+
+CFG = WindowConfig(window_size=6, max_landmarks=60, max_iterations=8)
+DURATION = 600.0
+CAMERA_RATE = 5.0
+WARMUP = 300  # frames (one minute)
+
+
+def _rss_bytes():
+    try:
+        with open("/proc/self/statm") as f:
+            return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+    except (OSError, ValueError):
+        return None
+
+
+def _compiled():
+    kernels = dict(solve=_window._solve_window, marginalize=_window.marginalize_oldest,
+                   prior=_window._prior_normal_equations, errors=_window._visual_errors,
+                   preintegrate=_imu._preintegrate_core)
+    return {k: f._cache_size() for k, f in kernels.items()}
+
+
+def _buffers(est):
+    return dict(poses=est.poses.shape, sbs=est.sbs.shape, inv_depth=est.inv_depth.shape, obs_uv=est.obs_uv.shape,
+                obs_mask=est.obs_mask.shape, segments=len(est.segments), pres=len(est.pres),
+                sqrt_infos=len(est.sqrt_infos), prior_J=np.shape(est.prior.J), lm_id=est.lm_id.shape)
+
+
+@pytest.mark.slow
+def test_ten_minutes_without_recompilation_or_memory_growth():
+    seq = sim.simulate(duration=DURATION, camera_rate=CAMERA_RATE, seed=0)
+    n = len(seq.t_cam)
+    assert n == int(DURATION * CAMERA_RATE) + 1
+    gt = np.asarray(seq.body_poses)
+    est = SlidingWindowEstimator(seq.imu_noise_model(), seq.T_bc, CFG, gravity=seq.gravity)
+    est.initialize(seq.t_cam[0], gt[0], seq.speed_bias(0))
+    tracemalloc.start()
+    try:
+        for j in range(1, n):
+            est.add_frame(seq.t_cam[j], seq.imu_segment(seq.t_cam[j - 1], seq.t_cam[j]), *seq.frame(j))
+            if j == WARMUP:
+                gc.collect()
+                compiled, buffers = _compiled(), _buffers(est)
+                py_mem, rss = tracemalloc.get_traced_memory()[0], _rss_bytes()
+                live = len(jax.live_arrays())
+                t_warm = time.perf_counter()
+            if j > WARMUP and j % 500 == 0:
+                assert _compiled() == compiled, (j, _compiled(), compiled)
+                assert np.all(np.isfinite(est.poses)) and np.all(np.isfinite(est.sbs)), j
+        gc.collect()
+        py_growth = tracemalloc.get_traced_memory()[0] - py_mem
+    finally:
+        tracemalloc.stop()
+    frames = n - 1 - WARMUP
+    per_frame_ms = 1e3 * (time.perf_counter() - t_warm) / frames
+    assert _compiled() == compiled
+    assert _buffers(est) == buffers and len(est.slot_of) <= CFG.max_landmarks
+    assert len(jax.live_arrays()) <= live + 5, (len(jax.live_arrays()), live)
+    assert py_growth < 2048 * frames, (py_growth / frames, "bytes per frame")
+    rss_end = _rss_bytes()
+    if rss is not None and rss_end is not None:
+        assert rss_end - rss < 64 * 2**20, ((rss_end - rss) / 2**20, "MB")
+    # outputs grow by one entry per frame, as they should
+    assert len(est.online) == n and len(est.solve_status) == n - 1
+    assert est.solve_summary()["failed"] == 0
+    P = np.array([f.pose for f in est.online])
+    assert np.all(np.isfinite(P))
+    ate = _eval.ate(P, gt, align="4dof").rmse
+    print(f"\n10 min at {CAMERA_RATE:g} Hz: {per_frame_ms:.1f} ms/frame after warm-up, ATE 4-DoF {ate:.3f} m, "
+          f"Python heap +{py_growth / frames:.0f} B/frame, RSS +{((rss_end or 0) - (rss or 0)) / 2**20:.1f} MB, "
+          f"compiled {compiled}, summary {est.solve_summary()}")
+    assert ate < 1.0, ate
