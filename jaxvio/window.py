@@ -256,6 +256,31 @@ class FrameEstimate:
     speed_bias: np.ndarray
 
 
+def _check_config(c: WindowConfig) -> None:
+    """The settings of a :class:`WindowConfig` that would break the estimator; ``ValueError``."""
+    if not isinstance(c, WindowConfig):
+        raise ValueError(f"config must be a WindowConfig, got {type(c).__name__}")
+    for name, lo in (("window_size", 2), ("max_landmarks", 1), ("max_iterations", 1), ("min_views", 2)):
+        v = getattr(c, name)
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
+            raise ValueError(f"WindowConfig.{name} must be an integer >= {lo}, got {v!r}")
+    for name in ("vis_sqrt_info", "tau", "min_depth", "max_depth", "max_reprojection", "prior_position_sigma",
+                 "prior_yaw_sigma", "prior_acc_bias_sigma", "prior_gyro_bias_sigma", "marginalization_eps"):
+        v = getattr(c, name)
+        if not (isinstance(v, (int, float, np.floating)) and np.isfinite(v) and v > 0):
+            raise ValueError(f"WindowConfig.{name} must be a finite positive number, got {v!r}")
+    for name in ("prior_tilt_sigma", "prior_velocity_sigma", "keyframe_parallax", "outlier_chi2"):
+        v = getattr(c, name)
+        if v is not None and not (isinstance(v, (int, float, np.floating)) and np.isfinite(v) and v > 0):
+            raise ValueError(f"WindowConfig.{name} must be None or a finite positive number, got {v!r}")
+    if not c.max_depth > c.min_depth:
+        raise ValueError(f"WindowConfig.max_depth ({c.max_depth}) must exceed min_depth ({c.min_depth})")
+    if c.jacobians not in ("analytic", "autodiff"):
+        raise ValueError(f"WindowConfig.jacobians must be 'analytic' or 'autodiff', got {c.jacobians!r}")
+    if c.robust_mode not in _robust.MODES:
+        raise ValueError(f"WindowConfig.robust_mode must be one of {_robust.MODES}, got {c.robust_mode!r}")
+
+
 class SlidingWindowEstimator:
     """Sliding-window VIO over a stream of camera frames with IMU in between.
 
@@ -271,10 +296,17 @@ class SlidingWindowEstimator:
     """
 
     def __init__(self, noise, T_bc, config: WindowConfig = WindowConfig(), gravity=None):
+        _validate.require_x64("SlidingWindowEstimator")
+        _check_config(config)
+        if not isinstance(noise, _imu.ImuNoise):
+            raise ValueError(f"noise must be a jaxvio.imu.ImuNoise (continuous-time densities), got "
+                             f"{type(noise).__name__}")
+        T_bc = _validate.as_float64_array(T_bc, "T_bc", (7,))
+        T_bc[3:] = _validate.unit_quaternions(T_bc[3:], "T_bc quaternion")
         self.cfg = config
         self.noise = noise
-        self.T_bc = np.asarray(T_bc, dtype=np.float64)
-        self.gravity = np.asarray(_imu.G_W if gravity is None else gravity, dtype=np.float64)
+        self.T_bc = T_bc
+        self.gravity = _validate.as_float64_array(_imu.G_W if gravity is None else gravity, "gravity", (3,))
         self.problem = WindowProblem(kernel=config.kernel, jacobians=config.jacobians, robust_mode=config.robust_mode)
         F, M = config.frames, config.max_landmarks
         self.F, self.M = F, M

@@ -186,6 +186,7 @@ def without_x64(fn, *args):
 
 LS, PRE, NOISE_ROW, CJ, SW = "least_squares", "preintegrate", "ImuNoise", "check_jacobian", "solve_window"
 INIT, ADD = "SlidingWindowEstimator.initialize", "SlidingWindowEstimator.add_frame"
+EST = "SlidingWindowEstimator"
 ER = "euroc.read_imu / read_groundtruth / read_tum"
 X64 = "JAX 64-bit mode"
 
@@ -315,6 +316,16 @@ CASES = {
     (SW, "vis_sqrt_info", "finite, > 0"): (lambda: window(vis_sqrt_info=jnp.asarray(-1.0)), ValueError,
                                            "window: vis_sqrt_info must be a finite number > 0"),
     # ---- the estimator
+    (EST, "noise", "a jaxvio.imu.ImuNoise"):
+        (lambda: SlidingWindowEstimator((0.1, 0.01, 1e-3, 1e-4), sim.T_BC, CFG), ValueError, "noise must be"),
+    (EST, "T_bc", "shape (7,), real, finite; quaternion norm within 1e-2 of 1 (normalized, with a warning beyond 1e-6)"):
+        (lambda: SlidingWindowEstimator(NOISE, np.zeros(7), CFG), ValueError, "T_bc quaternion"),
+    (EST, "gravity", "shape (3,), real, finite"):
+        (lambda: SlidingWindowEstimator(NOISE, sim.T_BC, CFG, gravity=[0.0, np.nan, 9.8]), ValueError, "gravity"),
+    (EST, "config", "a WindowConfig: integer sizes ≥ their minimum, finite positive tolerances and sigmas, "
+                    "max_depth > min_depth, known jacobians / robust_mode"):
+        (lambda: SlidingWindowEstimator(NOISE, sim.T_BC, WindowConfig(window_size=1)), ValueError,
+         "WindowConfig.window_size"),
     (INIT, "t0", "a finite real scalar"):
         (lambda: fresh_estimator().initialize(np.nan, pose_off(1.0), np.zeros(9)), ValueError,
          "initialize: t0 contains non-finite"),

@@ -320,3 +320,37 @@ def test_landmark_ids_are_validated_and_new_ids_start_tracks(seq):
     s = est.slot_of[int(new)]
     assert est.lm_id[s] == new and not est.lm_active[s] and (est.lm_id >= 0).sum() == n_tracks + 1
     assert np.all(np.isfinite(est.poses)) and np.all(np.isfinite(est.inv_depth))
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(config=WindowConfig(window_size=1)), "window_size"),
+    (dict(config=WindowConfig(max_iterations=0)), "max_iterations"),
+    (dict(config=WindowConfig(max_landmarks=2.5)), "max_landmarks"),
+    (dict(config=WindowConfig(tau=-1.0)), "tau"),
+    (dict(config=WindowConfig(min_depth=5.0, max_depth=1.0)), "max_depth"),
+    (dict(config=WindowConfig(prior_tilt_sigma=float("nan"))), "prior_tilt_sigma"),
+    (dict(config=WindowConfig(robust_mode="second")), "robust_mode"),
+    (dict(config=WindowConfig(jacobians="numeric")), "jacobians"),
+    (dict(config="fast"), "WindowConfig"),
+    (dict(noise=(0.1, 0.01, 1e-3, 1e-4)), "ImuNoise"),
+    (dict(T_bc=np.zeros(7)), "T_bc quaternion"),
+    (dict(T_bc=np.zeros(6)), "T_bc"),
+    (dict(gravity=[0.0, 9.81]), "gravity"),
+    (dict(gravity=[0.0, 0.0, np.inf]), "gravity"),
+])
+def test_estimator_constructor_validates_its_arguments(seq, kwargs, match):
+    args = dict(noise=seq.imu_noise_model(), T_bc=seq.T_bc, config=CFG, gravity=seq.gravity)
+    args.update(kwargs)
+    T_bc_before = np.array(args["T_bc"], copy=True) if np.ndim(args["T_bc"]) else None
+    with pytest.raises(ValueError, match=match):
+        SlidingWindowEstimator(args["noise"], args["T_bc"], args["config"], gravity=args["gravity"])
+    if T_bc_before is not None:
+        np.testing.assert_array_equal(args["T_bc"], T_bc_before)  # not mutated
+
+
+def test_estimator_normalizes_a_nearly_unit_extrinsic_quaternion(seq):
+    T = np.array(seq.T_bc, dtype=np.float64)
+    T[3:] *= 1.0 + 1e-4
+    with pytest.warns(UserWarning, match="T_bc quaternion"):
+        est = SlidingWindowEstimator(seq.imu_noise_model(), T, CFG, gravity=seq.gravity)
+    assert abs(np.linalg.norm(est.T_bc[3:]) - 1.0) < 1e-15
