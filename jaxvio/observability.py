@@ -55,6 +55,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from . import so3
 from .problem import FRAME_DIM, Prior, WindowData, WindowProblem, WindowState
 
 BLOCKS = ("position", "rotation", "velocity", "acc_bias", "gyro_bias")
@@ -120,21 +121,12 @@ def _hessian(problem: WindowProblem, x: WindowState, data: WindowData):
     return sys_.dense(), act.reshape(data.obs_mask.shape)
 
 
-def _rot(q):
-    w, x, y, z = q
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])
-
-
 def _rotation_direction(e, poses, sbs, gravity):
     """Frame tangents ``(n, 15)`` of a global rotation ``ε e`` of the world about the
     first frame, gravity held fixed (the accelerometer bias absorbs its change)."""
     out = np.zeros((poses.shape[0], FRAME_DIM))
-    for k, (pose, sb) in enumerate(zip(poses, sbs)):
-        R = _rot(pose[3:])
+    Rs = np.asarray(jax.vmap(so3.to_matrix)(jnp.asarray(poses[:, 3:])))
+    for k, (pose, sb, R) in enumerate(zip(poses, sbs, Rs)):
         out[k, 0:3] = np.cross(e, pose[:3] - poses[0, :3])
         out[k, 3:6] = R.T @ e
         out[k, 6:9] = np.cross(e, sb[:3])
