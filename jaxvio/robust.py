@@ -223,6 +223,20 @@ def weigh(kernel, f: Array, J: Array, mode: str = TRIGGS) -> tuple[Array, Array,
     return rho, Jt, d1 * f
 
 
+def weigh_first_order(kernel, f: Array, J: Array) -> tuple[Array, Array, Array]:
+    """First-order robust weighting in square-root form: ``(ρ(s), √ρ' J, √ρ' f)``.
+
+    With ``W = ρ' I`` the weighted block is again a least-squares block:
+    ``J̃ᵀJ̃ = ρ' JᵀJ`` and ``J̃ᵀf̃ = Jᵀ(ρ' f)``, so ``min ‖J̃ δ + f̃‖`` has the normal
+    equations of :func:`weigh` in ``"first_order"`` mode (and in either mode for
+    :class:`L2`, whose ``ρ'' = 0``).  QR-based solvers need this form; the clipped
+    Triggs weight has none where ``ρ' + 2ρ''s ≤ 0`` (a gradient with no curvature).
+    """
+    rho, d1, _ = kernel(jnp.dot(f, f))
+    sq1 = jnp.sqrt(jnp.maximum(d1, 0.0))
+    return rho, sq1 * J, sq1 * f
+
+
 def weight_matrix(kernel, f: Array, mode: str = TRIGGS) -> Array:
     """The (safeguarded) ``W`` of :func:`weigh` as an explicit ``d×d`` matrix."""
     d = f.shape[0]

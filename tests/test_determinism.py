@@ -1,6 +1,12 @@
-"""Determinism and no mutation (docs/validation.md): the same inputs and seed give bitwise
-identical results, and no entry point modifies what it is given (copies taken before
-each call are compared after it)."""
+"""Determinism and no mutation (docs/validation.md): in one process on one machine, the
+same inputs and seed give bitwise identical results, and no entry point modifies what it
+is given (copies taken before each call are compared after it).
+
+Every comparison here is between two runs in this process.  Nothing is compared with
+values stored in the repository or recorded on another machine: another CPU (its
+instruction set: SSE / AVX / FMA, vector width) or BLAS build, and another JAX/XLA
+version, may round differently, so results are reproducible bit for bit only on the
+same machine and software stack, not across them."""
 
 import copy
 import warnings
@@ -46,7 +52,7 @@ def curve_residual(p, x, y):
 
 
 @pytest.mark.parametrize("method", ["lm", "dogleg"])
-def test_least_squares_is_bitwise_repeatable_and_leaves_inputs(method):
+def test_least_squares_is_bitwise_repeatable_in_one_process_and_leaves_inputs(method):
     rng = np.random.default_rng(1)
     x = np.linspace(0.0, 1.0, 60)
     y = np.exp(0.3 * x * x - 0.6 * x + 0.2) + 0.02 * rng.normal(size=60)
@@ -58,7 +64,7 @@ def test_least_squares_is_bitwise_repeatable_and_leaves_inputs(method):
     assert unchanged((x0, x, y), snap)
 
 
-def test_preintegrate_is_bitwise_repeatable_and_leaves_inputs():
+def test_preintegrate_is_bitwise_repeatable_in_one_process_and_leaves_inputs():
     t = np.linspace(0.0, 0.5, 101)
     acc = np.stack([np.sin(3 * t), np.cos(2 * t), 9.81 + 0.2 * t], axis=1)
     gyr = np.stack([0.5 * np.sin(2 * t), -0.3 * np.cos(t), 0.8 + 0.4 * t], axis=1)
@@ -72,7 +78,7 @@ def test_preintegrate_is_bitwise_repeatable_and_leaves_inputs():
     assert bitwise_equal(c, imu.repropagate(b, b_a + 0.01, b_g)) and bitwise_equal(a, b)
 
 
-def test_simulation_and_jacobian_suite_repeat_for_a_seed():
+def test_simulation_and_jacobian_suite_repeat_for_a_seed_in_one_process():
     a = sim.simulate(duration=0.3, n_random_landmarks=10, seed=5)
     b = sim.simulate(duration=0.3, n_random_landmarks=10, seed=5)
     c = sim.simulate(duration=0.3, n_random_landmarks=10, seed=6)
@@ -135,7 +141,7 @@ def run(seq, n_frames=6):
 
 
 @pytest.mark.slow
-def test_estimator_and_window_solve_are_bitwise_repeatable(seq):
+def test_estimator_and_window_solve_are_bitwise_repeatable_in_one_process(seq):
     seq_snap = snapshot(seq)
     a, b = run(seq), run(seq)
     assert unchanged(seq, seq_snap)

@@ -90,7 +90,12 @@ def test_repropagate_and_update_bias():
     small = upd(pre, BA + 0.01, BG + 0.001)
     np.testing.assert_array_equal(small.b_a, pre.b_a)
     big = upd(pre, ba, bg)
-    np.testing.assert_allclose(big.alpha, direct.alpha, atol=1e-15)
+    # jit(update_bias) compiles the re-propagation into another XLA program (inside a
+    # lax.cond) than the eager preintegrate: fusion and FMA contraction may differ there,
+    # so agreement is to the round-off of 200 integration steps (|alpha| ~ 5, eps·200·|alpha|
+    # ~ 2e-13), not bit for bit.  Not re-propagating is off by 0.15 here, the first-order
+    # bias correction instead of re-propagation by 1.1e-3.
+    np.testing.assert_allclose(big.alpha, direct.alpha, rtol=0, atol=1e-12 * np.abs(direct.alpha).max())
     np.testing.assert_allclose(big.b_g, bg)
 
 

@@ -3,11 +3,18 @@
 (a) every model, evaluated at the certified parameters, reproduces the certified
     residual sum of squares — this pins down all 27 model functions;
 (b) MINPACK (``scipy.optimize.least_squares(method="lm")`` with the exact JAX
-    Jacobian) from both starts, as the reference;
-(c) jaxvio's Levenberg-Marquardt from both starts, checked against the recorded
-    LRE table ``tests/nist_lre_baseline.json`` (regenerate it with
-    ``python scripts/bench_nist.py --write-baseline tests/nist_lre_baseline.json``),
-    and required to pass (LRE >= 6) on at least as many runs as MINPACK.
+    Jacobian) from both starts, as the reference, computed in the same test run;
+(c) jaxvio's Levenberg-Marquardt from both starts, with tight tolerances:
+    LRE >= 6 on every run where MINPACK reaches 6, at least as many passes as
+    MINPACK, and on every run at least the problem's float64 noise floor
+    (:func:`jaxvio.datasets.nist.noise_floor_lre`) less half a digit;
+(d) both at their default settings: jaxvio passes at least as often as MINPACK.
+
+Nothing here compares with digits recorded on another machine.  Past the noise
+floor the last digits are rounding noise, and they move by up to ~3 digits
+between CPUs (FMA, vector width and the vectorized ``exp`` change how the final
+steps are accepted); see docs/nist.md.  Every floor below is computed from the
+problem in the same run.
 
 LRE ("log relative error") = number of correct significant digits of the worst
 parameter; see :func:`jaxvio.datasets.nist.lre`.
@@ -18,8 +25,6 @@ from __future__ import annotations
 import functools
 import hashlib
 import importlib.resources
-import json
-import pathlib
 import re
 
 import jax
@@ -34,8 +39,12 @@ from jaxvio.datasets import nist
 NAMES = nist.names()
 RUNS = [(name, start) for name in NAMES for start in (1, 2)]
 RUN_IDS = [f"{name}-start{start}" for name, start in RUNS]
-BASELINE_PATH = pathlib.Path(__file__).with_name("nist_lre_baseline.json")
 PASS_DIGITS = 6.0
+# Allowance below the estimated noise floor: half a digit is a cost noise ten times
+# the estimate of noise_floor_lre (whose N counts one rounding per residual).
+FLOOR_ALLOWANCE = 0.5
+# jaxvio's tight settings, as in scripts/bench_nist.py: stop at rounding level only.
+TIGHT_OPTIONS = dict(max_iterations=10000, gtol=0.0, xtol=1e-15, ftol=1e-15)
 
 # MINPACK's tolerances for the reference runs (the same as scripts/bench_nist.py);
 # max_nfev well above what the slowest run needs (Bennett5 start 1: ~800
@@ -44,6 +53,10 @@ MINPACK_OPTIONS = dict(xtol=1e-15, ftol=1e-15, gtol=1e-15, max_nfev=20000, x_sca
 # Runs where MINPACK (exact Jacobian) is known to stop short of LRE 6: BoxBOD from
 # start 1 ends at the b2 -> large plateau (b1*(1-exp(-b2 x)) ~ b1).
 MINPACK_KNOWN_FAILURES = {("BoxBOD", 1)}
+# Runs MINPACK solves at its defaults and jaxvio does not at its own: MGH10 from
+# start 1 needs ~5200 LM iterations with the seed's undamped-scale μI damping
+# (MINPACK's column scaling takes 291 evaluations), over the default 100·(n+1) = 400.
+DEFAULTS_KNOWN_GAPS = {("MGH10", 1)}
 
 
 # ----------------------------------------------------------------------------------
@@ -217,12 +230,13 @@ def test_lre():
 
 
 @functools.cache
-def minpack_lre(name, start):
+def minpack_lre(name, start, defaults=False):
+    """MINPACK's LRE from ``start``: tight options, or scipy's defaults for ``method="lm"``."""
     p = nist.load(name)
     f, jac = compiled(name)
     r = scipy.optimize.least_squares(
         lambda b: np.asarray(f(b)), start_of(p, start), jac=lambda b: np.asarray(jac(b)),
-        method="lm", **MINPACK_OPTIONS,
+        method="lm", **({} if defaults else MINPACK_OPTIONS),
     )
     return nist.lre(r.x, p.certified)
 
@@ -236,43 +250,75 @@ def test_minpack_exact_jacobian():
 
 
 # ----------------------------------------------------------------------------------
-# (c) jaxvio's least_squares
+# (c) jaxvio's least_squares, tight settings
 # ----------------------------------------------------------------------------------
 
 
 @functools.cache
-def baseline():
-    return json.loads(BASELINE_PATH.read_text())
-
-
-@functools.cache
-def ours_lre(name, start):
+def ours_lre(name, start, defaults=False):
     from jaxvio.solver import least_squares
 
-    base = baseline()
     p = nist.load(name)
     # f(b, x, y) with the data as arguments: problems sharing a model form and data
     # shape (Gauss1-3, Lanczos1-3) and the two starts reuse one compiled solver.
     f, jac, args = nist.residual_with_args(p)
-    res = least_squares(f, start_of(p, start), args=args, jac=jac,
-                        method=base["method"], strategy=base["strategy"], **base["options"])
+    options = {} if defaults else dict(method="lm", strategy="nielsen", **TIGHT_OPTIONS)
+    res = least_squares(f, start_of(p, start), args=args, jac=jac, **options)
     return nist.lre(np.asarray(res.x), p.certified)
 
 
-def test_baseline_covers_all_runs():
-    table = baseline()["lre"]
-    assert set(table) == set(NAMES)
-    assert all(len(v) == 2 for v in table.values())
+@functools.cache
+def noise_floor(name):
+    return nist.noise_floor_lre(name)
 
 
 @pytest.mark.parametrize("name,start", RUNS, ids=RUN_IDS)
-def test_ours_not_below_baseline(name, start):
-    recorded = baseline()["lre"][name][start - 1]
+def test_ours_passes_where_minpack_passes(name, start):
+    ref = minpack_lre(name, start)
     got = ours_lre(name, start)
-    assert got >= recorded - 0.05, f"{name} start {start}: LRE {got:.2f} < recorded {recorded}"
+    if ref >= PASS_DIGITS:
+        assert got >= PASS_DIGITS, f"{name} start {start}: LRE {got:.2f} < 6, MINPACK reaches {ref:.2f}"
+
+
+@pytest.mark.parametrize("name,start", RUNS, ids=RUN_IDS)
+def test_ours_reaches_the_noise_floor(name, start):
+    """No run stops short of the digits float64 cost comparisons can resolve on it."""
+    floor = noise_floor(name) - FLOOR_ALLOWANCE
+    got = ours_lre(name, start)
+    assert got >= floor, f"{name} start {start}: LRE {got:.2f} < noise floor {noise_floor(name):.2f} - 0.5"
+
+
+def test_noise_floor_estimate():
+    """The floor is a real constraint: above 6 on most problems, below MINPACK's digits.
+
+    MINPACK (QR, its own stopping rules) is an independent method under the same
+    float64 noise; were the estimate too high, it would show here first.
+    """
+    floors = {name: noise_floor(name) for name in NAMES}
+    assert sum(v - FLOOR_ALLOWANCE > PASS_DIGITS for v in floors.values()) >= 15, floors
+    for run in RUNS:
+        if run not in MINPACK_KNOWN_FAILURES:
+            assert minpack_lre(*run) >= floors[run[0]] - FLOOR_ALLOWANCE, (run, minpack_lre(*run), floors[run[0]])
 
 
 def test_ours_passes_at_least_as_often_as_minpack():
     ours = sum(ours_lre(*run) >= PASS_DIGITS for run in RUNS)
     ref = sum(minpack_lre(*run) >= PASS_DIGITS for run in RUNS)
     assert ours >= ref, (ours, ref)
+
+
+# ----------------------------------------------------------------------------------
+# (d) default settings, both sides
+# ----------------------------------------------------------------------------------
+
+
+def test_defaults_pass_at_least_as_often_as_minpack_defaults():
+    """``least_squares(f, b0)`` as a user calls it, against scipy's MINPACK defaults."""
+    ours = {run: ours_lre(*run, defaults=True) for run in RUNS}
+    ref = {run: minpack_lre(*run, defaults=True) for run in RUNS}
+    n_ours = sum(v >= PASS_DIGITS for v in ours.values())
+    n_ref = sum(v >= PASS_DIGITS for v in ref.values())
+    assert n_ours >= n_ref, (n_ours, n_ref)
+    # every run MINPACK's defaults solve, ours do too (but the known gap)
+    missed = {run: (ours[run], ref[run]) for run in RUNS if ref[run] >= PASS_DIGITS and ours[run] < PASS_DIGITS}
+    assert set(missed) <= DEFAULTS_KNOWN_GAPS, missed

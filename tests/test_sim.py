@@ -230,6 +230,10 @@ def test_noise_statistics(standard):
 
 
 def test_seed_reproducible():
+    """The same seed gives the same sequence, bit for bit, in this process (both runs here).
+
+    Not a claim across machines: the trajectory and measurements go through transcendental
+    functions and XLA-compiled code whose last bits may differ on another CPU."""
     a = sim.simulate(seed=7, duration=2.0)
     b = sim.simulate(seed=7, duration=2.0)
     c = sim.simulate(seed=8, duration=2.0)

@@ -167,3 +167,120 @@ def test_input_not_mutated(curve_data):
 def test_max_iterations_status(curve_data):
     res = least_squares(exp_curve, np.zeros(3), args=curve_data, max_iterations=3)
     assert int(res.status) == Status.MAX_ITERATIONS and int(res.iterations) == 3
+
+
+# ----------------------------------------------------------------------------------
+# damping updates, against the formulas they implement (seed eqs. 12-13, Gavin §4.1.1)
+# ----------------------------------------------------------------------------------
+
+
+def test_nielsen_update_rule():
+    """Accepted: μ·max(1/3, 1 − (2ρ − 1)³), ν = 2.  Rejected: μ·ν, ν·2 (so 2, 4, 8, ...)."""
+    s = STRATEGIES["nielsen"]
+    mu, nu = 1.0, 2.0
+    for k in range(4):  # four rejections in a row: μ grows by 2, 4, 8, 16
+        mu_next, nu_next = (float(v) for v in s.update(mu, nu, -1.0, False))
+        assert (mu_next, nu_next) == (mu * nu, 2.0 * nu), k
+        mu, nu = mu_next, nu_next
+    assert (mu, nu) == (2.0 * 4 * 8 * 16, 32.0)
+    for rho in (0.0, 0.25, 0.5, 0.9, 1.0, 1.7):
+        mu_acc, nu_acc = (float(v) for v in s.update(3.0, 8.0, rho, True))
+        assert mu_acc == pytest.approx(3.0 * max(1 / 3, 1 - (2 * rho - 1) ** 3), rel=1e-15) and nu_acc == 2.0
+
+
+def test_marquardt_and_gavin_update_rules():
+    m = STRATEGIES["marquardt"]
+    assert [float(m.update(6.0, 2.0, r, r > 0)[0]) for r in (0.1, 0.5, 0.8)] == [12.0, 6.0, 2.0]
+    g1 = STRATEGIES["gavin1"]
+    assert float(g1.update(9.0, 2.0, 0.5, True)[0]) == 1.0 and float(g1.update(1.0, 2.0, 0.0, False)[0]) == 11.0
+    assert float(g1.update(1e-7, 2.0, 0.5, True)[0]) == 1e-7 and float(g1.update(1e7, 2.0, 0.0, False)[0]) == 1e7
+    g2 = STRATEGIES["gavin2"]
+    assert float(g2.update(3.0, 2.0, 0.5, True, alpha=0.5)[0]) == 2.0
+    assert float(g2.update(3.0, 2.0, 0.0, False, alpha=0.5, dcost=4.0)[0]) == 11.0  # λ + |ΔF|/α
+    assert float(g2.update(3.0, 2.0, 0.0, False, alpha=0.5, dcost=1e-14)[0]) == 6.0  # at least 2λ
+
+
+# ----------------------------------------------------------------------------------
+# the dense linear solve: QR of [J; √D] (default) and Cholesky of JᵀJ + D
+# ----------------------------------------------------------------------------------
+
+
+def test_qr_system_solves_the_damped_normal_equations(rng):
+    from jaxvio.solver.linear import DenseSystem, QRSystem
+
+    for m, n in ((30, 5), (3, 5)):  # tall, and fewer residuals than unknowns (padded)
+        J = rng.normal(size=(m, n))
+        f = rng.normal(size=m)
+        d = rng.uniform(0.1, 2.0, size=n)
+        qr = QRSystem.from_jacobian(jnp.asarray(J), jnp.asarray(f))
+        ch = DenseSystem(jnp.asarray(J.T @ J), jnp.asarray(-J.T @ f))
+        np.testing.assert_allclose(qr.diag(), np.sum(J * J, axis=0), rtol=1e-13)
+        np.testing.assert_allclose(qr.b, -J.T @ f, rtol=1e-13)
+        np.testing.assert_allclose(qr.matvec(jnp.asarray(d)), J.T @ (J @ d), rtol=1e-12)
+        expected = np.linalg.solve(J.T @ J + np.diag(d), -J.T @ f)
+        for system in (qr, ch):
+            dx, ok = system.solve(jnp.asarray(d))
+            assert bool(ok)
+            np.testing.assert_allclose(dx, expected, rtol=1e-11, atol=1e-13)
+
+
+def test_qr_system_singular_without_damping_is_retried_with_jitter():
+    from jaxvio.solver.linear import QRSystem
+
+    J = jnp.asarray([[1.0, 1.0], [2.0, 2.0], [3.0, 3.0]])  # rank 1
+    dx, ok = QRSystem.from_jacobian(J, jnp.asarray([1.0, 2.0, 3.0])).solve(jnp.zeros(2))
+    assert bool(ok) and np.all(np.isfinite(dx))
+    np.testing.assert_allclose(J @ dx, [-1.0, -2.0, -3.0], rtol=1e-6)  # still fits the data
+
+
+def test_qr_keeps_digits_that_the_normal_equations_lose():
+    """A linear least-squares fit with cond(J) = 3.6e6: one Gauss-Newton step solves it.
+
+    By QR the step's error is ~u·cond(J) (10 digits left); through JᵀJ (cond 1.3e13)
+    it is ~u·cond(J)² (about 4).  Exact data, so the solution is the true coefficients.
+    """
+    from jaxvio.datasets.nist import lre
+
+    x = np.linspace(0.0, 1.0, 50)
+    c_true = np.arange(1, 11) / 10.0
+    y = np.vander(x, 10, increasing=True) @ c_true
+
+    def poly(c, x, y):
+        return jnp.polyval(c[::-1], x) - y
+
+    res = least_squares(poly, np.zeros(10), args=(x, y), method="gn", max_iterations=1)
+    assert lre(np.asarray(res.x), c_true) >= 9.0, lre(np.asarray(res.x), c_true)
+
+
+def test_linear_solver_choice_and_validation(curve_data):
+    from jaxvio import robust
+    from jaxvio.solver.problem import make_problem
+
+    x0 = np.zeros(3)
+    assert make_problem(exp_curve, x0).linear_solver == "qr"
+    assert make_problem(exp_curve, x0, kernel="cauchy").linear_solver == "cholesky"  # Triggs: no √-form
+    assert make_problem(exp_curve, x0, kernel="cauchy", robust_mode="first_order").linear_solver == "qr"
+    with pytest.raises(ValueError, match="robust_mode='first_order'"):
+        make_problem(exp_curve, x0, kernel="cauchy", linear_solver="qr")
+    with pytest.raises(ValueError, match="linear_solver must be one of"):
+        least_squares(exp_curve, x0, args=curve_data, linear_solver="lu")
+    # both solvers reach the same robust (first-order) minimum.  Each stops where float64
+    # cost comparisons stop resolving it, ~2e-8 relative apart on some CPUs (XLA limited
+    # to SSE4.2); the robust minimum is 4e-2 away from the plain least-squares one.
+    kw = dict(args=curve_data, loss=robust.Cauchy(1.0), robust_mode="first_order", **TIGHT)
+    a = least_squares(exp_curve, x0, linear_solver="qr", **kw)
+    b = least_squares(exp_curve, x0, linear_solver="cholesky", **kw)
+    plain = least_squares(exp_curve, x0, args=curve_data, **TIGHT)
+    assert a.converged and b.converged
+    np.testing.assert_allclose(a.x, b.x, rtol=1e-6)
+    assert np.max(np.abs(np.asarray(a.x) - np.asarray(plain.x))) > 1e-3
+
+
+def test_default_iteration_budget_is_minpacks(curve_data):
+    from jaxvio.solver.api import default_max_iterations
+
+    assert default_max_iterations(3) == 400 and default_max_iterations(10**6) == 10_000
+    res = least_squares(exp_curve, np.zeros(3), args=curve_data)
+    assert res.trace.cost.shape == (400,) and res.converged
+    with pytest.raises(ValueError, match="max_iterations"):
+        least_squares(exp_curve, np.zeros(3), args=curve_data, max_iterations=0)

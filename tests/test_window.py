@@ -145,9 +145,11 @@ def test_gauge_null_space_is_four_dimensional(seq):
         ratio = np.linalg.norm(HN[:, i]) / (np.linalg.norm(H, 2) * np.linalg.norm(N[:, i]))
         assert ratio < 1e-9, (i, ratio)
     # (2) and there are no others.  In a basis scaled to unit diagonal exactly four
-    # eigenvalues are at round-off (measured <= 3e-16 relative); the next two (1.8e-14,
-    # 2.2e-14) are the weakly observable tilt / accelerometer-bias pair of a 1 s window
-    # with little roll and pitch excitation — small, but 60x above round-off.
+    # eigenvalues are at round-off (measured |ev| <= 4e-16 relative, on AVX2 / FMA and with
+    # XLA limited to SSE4.2 and OpenBLAS to its Prescott kernels: the round-off differs
+    # per CPU, the threshold is 12x above it); the next two (2.1e-13, 2.6e-13, the same on
+    # both) are the weakly observable tilt / accelerometer-bias pair of a 1 s window with
+    # little roll and pitch excitation — small, but 40x above the threshold.
     Hl = H[np.ix_(live, live)]
     s = 1.0 / np.sqrt(np.diag(Hl))
     ev = np.linalg.eigvalsh(s[:, None] * Hl * s[None, :])

@@ -521,3 +521,39 @@ def lre(estimate, certified, max_digits: float = LRE_MAX_DIGITS) -> float:
     """
     return float(np.min(lre_per_parameter(estimate, certified, max_digits)))
 
+
+def noise_floor_lre(problem: NistProblem | str) -> float:
+    """The digits (LRE) that comparing float64 costs can resolve on a problem.
+
+    A solver that accepts a step when the computed cost falls (Levenberg-Marquardt,
+    dogleg, a line search) can place the minimizer only as precisely as the
+    rounding noise of the computed cost allows.  Each residual
+    ``f_i = model(b, x_i) - y_i`` carries an evaluation error of about ``u·|ŷ_i|``
+    (``u`` the float64 unit roundoff, ``ŷ_i`` the model value), so near the solution
+    ``F = ½Σf_i²`` is known only to
+
+        N = u · (Σ_i |ŷ_i| |f_i| + ½ Σ_i f_i²).
+
+    A relative parameter error ``e`` along the weakest direction of the
+    relative-scaled Jacobian ``J_s = J(b*) · diag(b*)`` raises ``F`` by
+    ``½ e² σ_min(J_s)²``; it is visible only once that exceeds ``N``, so
+
+        e_floor = √(2N) / σ_min(J_s),   floor = −log10(e_floor)
+
+    (computed at the certified values ``b*``, with the exact ``jax.jacfwd``
+    Jacobian).  This is an estimate, not a bound, of where such solvers stop,
+    and it depends on the problem alone: on no solver, and on no CPU.  The linear
+    algebra's own error (``u·cond(J_s)`` by QR, ``u·cond(J_s)²`` by the normal
+    equations) is far smaller on these problems.  Measured over three instruction
+    sets and both linear solvers, jaxvio's LM ends 0.4-2.7 digits above this floor
+    on every run (``docs/nist.md``).
+    """
+    p = _as_problem(problem)
+    f, jac, (x, y) = residual_with_args(p)
+    b = np.asarray(p.certified, dtype=np.float64)
+    r = np.asarray(f(b, x, y))
+    J = np.asarray(jac(b, x, y)) * b[None, :]
+    u = np.finfo(np.float64).eps / 2
+    noise = u * (np.sum(np.abs(r + y) * np.abs(r)) + 0.5 * np.sum(r * r))
+    sigma_min = np.linalg.svd(J, compute_uv=False)[-1]
+    return float(-np.log10(np.sqrt(2.0 * noise) / sigma_min))

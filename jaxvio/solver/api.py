@@ -28,6 +28,17 @@ from .problem import DenseProblem, make_problem
 from .result import Result
 
 METHODS = ("lm", "dogleg", "gauss_newton", "newton", "steepest_descent")
+
+# Default iteration budget: MINPACK's lmder allows 100·(n+1) residual evaluations,
+# and one iteration here costs one trial evaluation; capped so that the trace arrays
+# of a large dense problem stay small.
+ITERATIONS_PER_UNKNOWN = 100
+MAX_DEFAULT_ITERATIONS = 10_000
+
+
+def default_max_iterations(n: int) -> int:
+    """``min(100·(n + 1), 10 000)`` for ``n`` unknowns (tangent dimension)."""
+    return min(ITERATIONS_PER_UNKNOWN * (n + 1), MAX_DEFAULT_ITERATIONS)
 _ALIASES = {"gn": "gauss_newton", "sd": "steepest_descent", "levenberg_marquardt": "lm"}
 
 
@@ -82,10 +93,11 @@ def least_squares(
     loss=None,
     sqrt_info=None,
     robust_mode: str = "triggs",
-    max_iterations: int = 100,
-    gtol: float = 1e-10,
-    xtol: float = 1e-10,
-    ftol: float = 1e-10,
+    linear_solver: str = "auto",
+    max_iterations: int | None = None,
+    gtol: float = 0.0,
+    xtol: float = 1e-14,
+    ftol: float = 1e-14,
     cost_tol: float = 0.0,
     tau: float | None = None,
     radius0: float = 1.0,
@@ -116,9 +128,23 @@ def least_squares(
       sqrt_info: square-root information ``L`` (``LᵀL = Σ⁻¹``), ``(d, d)`` for all
         blocks or ``(K, d, d)`` per block.
       robust_mode: ``"triggs"`` (W = ρ'I + 2ρ''ffᵀ, safeguarded) or ``"first_order"``.
-      max_iterations: ``k_max``; also the length of the trace arrays.
+      linear_solver: how the damped step ``(JᵀJ + D) δ = −Jᵀf`` is solved.
+        ``"qr"``: as the least-squares problem ``min ‖[J; √D] δ + [f; 0]‖`` by QR
+        (MINPACK's way; rounding error ∝ cond(J)); ``"cholesky"``: Cholesky of the
+        normal equations (∝ cond(J)²).  ``"auto"`` (default): QR, except for a robust
+        kernel with ``robust_mode="triggs"``, whose weighted system has no square-root
+        form (Cholesky).  Newton's exact Hessian is always solved by Cholesky.
+      max_iterations: ``k_max``; also the length of the trace arrays.  Default
+        ``min(100·(n+1), 10000)`` for ``n`` unknowns, the budget of MINPACK's lmder.
       gtol, xtol, ftol, cost_tol: the stopping tests ε₁, ε₂, ε₄, ε₃ (see
-        :class:`jaxvio.solver.common.Tolerances`).
+        :class:`jaxvio.solver.common.Tolerances`).  The defaults (ε₂ = ε₄ = 1e-14)
+        stop where float64 stops paying: the step no longer moves ``x`` or the cost
+        (actual or predicted) no longer falls by more than rounding.  Looser values
+        stop early on badly scaled problems, where a heavily damped step is short
+        long before the solution.  ``gtol`` is absolute (‖g‖∞, in the units of the
+        cost), so it is off by default: at 1e-10 it stops the small-residual
+        Lanczos problems at 6 digits instead of 10.  See ``docs/nist.md`` for the
+        defaults measured against MINPACK's.
       tau: ``μ₀ = τ · max diag(JᵀJ)``; default per strategy.
       radius0: initial trust radius (dogleg).
 
@@ -137,8 +163,10 @@ def least_squares(
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
     _damping.get(strategy)
-    if not isinstance(max_iterations, (int, np.integer)) or max_iterations < 1:
-        raise ValueError(f"max_iterations must be a positive int, got {max_iterations!r}")
+    if max_iterations is not None and (
+        isinstance(max_iterations, bool) or not isinstance(max_iterations, (int, np.integer)) or max_iterations < 1
+    ):
+        raise ValueError(f"max_iterations must be a positive int or None, got {max_iterations!r}")
     for name, v in dict(gtol=gtol, xtol=xtol, ftol=ftol, cost_tol=cost_tol, radius0=radius0, mu_max=mu_max).items():
         if not np.isfinite(v) or v < 0:
             raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
@@ -152,7 +180,8 @@ def least_squares(
     _validate.require_x64("least_squares")
     x0 = _as_float_tree(x0, "x0")
     args = _as_float_tree(args, "args") if args else ()
-    problem = make_problem(residual_fn, x0, jac=jac, manifolds=manifolds, kernel=loss, robust_mode=robust_mode)
+    problem = make_problem(residual_fn, x0, jac=jac, manifolds=manifolds, kernel=loss, robust_mode=robust_mode,
+                           linear_solver=linear_solver)
     x0 = jax.tree_util.tree_map(jnp.asarray, _unit_rotations(x0, problem.manifolds))
     args = jax.tree_util.tree_map(jnp.asarray, args)
 
@@ -183,5 +212,7 @@ def least_squares(
             f"the residual is not finite at x0 (cost = {c0}); check x0 and the data — "
             "the solver needs a finite starting cost"
         )
+    if max_iterations is None:
+        max_iterations = default_max_iterations(n)
     tol = Tolerances(*(jnp.asarray(v, jnp.float64) for v in (gtol, xtol, ftol, cost_tol, tau, radius0, mu_max)))
     return _run_jit(problem, x0, data, tol, method=method, strategy=strategy, max_iterations=int(max_iterations))

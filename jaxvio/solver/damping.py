@@ -16,7 +16,7 @@ gavin1      ``λ diag(JᵀJ)``        ``ρ > ε₄`` Gavin §4.1.1 type 1: ``λ/
                                               ``11λ`` (≤ 1e7) on reject
 gavin2      ``λ I``                ``ρ > ε₄`` type 2: quadratic line search ``α`` along ``δ``,
                                               ``λ/(1+α)`` (≥ 1e-7) on accept,
-                                              ``λ + |ΔF|/α`` on reject
+                                              ``max(λ + |ΔF|/α, 2λ)`` on reject
                                               (``α`` kept ≥ 0.1, see :mod:`.lm`)
 gavin3      ``λ I``                ``ρ > ε₄`` type 3: Nielsen's update with Gavin's threshold
 ==========  =====================  =========  ==============================================
@@ -25,7 +25,11 @@ Gavin's ``ε₄ = 0.1``.  Initial values: ``μ₀ = τ·max diag(JᵀJ)`` for th
 strategies (seed), ``λ₀ = τ`` for gavin1 (whose damping is already scaled by the
 diagonal).  Gavin caps type 2's λ at 1e7 in absolute terms; here it is not capped,
 because ``λ₀ = τ·max diag(JᵀJ)`` can itself exceed 1e7 on badly scaled problems and a
-cap would then *lower* λ after a rejected step.  Default ``τ``: 1e-3 for nielsen/marquardt, 1e-2 (Gavin's ``λ₀``) for
+cap would then *lower* λ after a rejected step.  And a rejected type-2 step at least
+doubles λ (not in Gavin): near the solution ``|ΔF|`` is rounding noise (1e-14·F), so
+``λ + |ΔF|/α`` leaves λ as it was and the same step is rejected until
+``max_iterations``; whether that happens depended on the last bits of the cost, i.e.
+on the CPU.  Default ``τ``: 1e-3 for nielsen/marquardt, 1e-2 (Gavin's ``λ₀``) for
 the gavin strategies.
 """
 
@@ -75,7 +79,7 @@ class Strategy:
             mu = jnp.where(
                 accepted,
                 jnp.maximum(mu / (1.0 + alpha), LAMBDA_MIN),
-                mu + jnp.abs(dcost) / alpha,
+                jnp.maximum(mu + jnp.abs(dcost) / alpha, 2.0 * mu),
             )
             return mu, nu
         raise ValueError(n)

@@ -7,9 +7,20 @@ A *system* is a pytree with four methods used by every solver loop:
 * ``matvec(v)``: ``H v`` (for dogleg's model decrease),
 * ``solve(damping)``: ``δ`` solving ``(H + diag(damping)) δ = b``, with an ``ok`` flag.
 
-:class:`DenseSystem` is the plain dense version; the Schur-complement systems of
-the window and bundle-adjustment problems implement the same four methods, so one
-solver loop serves them all.
+Two dense versions:
+
+* :class:`QRSystem` keeps the normal equations in square-root form, ``J̃ = Q R``,
+  and solves the damped step as the least-squares problem
+  ``min ‖[R; √D] δ + [c; 0]‖`` by QR (MINPACK's ``qrsolv``).  Its rounding error
+  grows with ``cond(J)``, not ``cond(JᵀJ) = cond(J)²``: on badly conditioned small
+  problems (NIST Hahn1, MGH10, Bennett5) it keeps several more digits, and those
+  digits no longer depend on the CPU's instruction set.
+* :class:`DenseSystem` holds ``H = JᵀJ`` itself and solves by Cholesky; the
+  Hessian of Newton's method and robust kernels with the clipped Triggs weight
+  (which has no square-root residual form) need it.
+
+The Schur-complement systems of the window and bundle-adjustment problems
+implement the same four methods, so one solver loop serves them all.
 """
 
 from __future__ import annotations
@@ -18,7 +29,7 @@ import dataclasses
 
 import jax
 import jax.numpy as jnp
-from jax.scipy.linalg import cho_solve
+from jax.scipy.linalg import cho_solve, solve_triangular
 
 
 def cholesky_solve(A: jnp.ndarray, b: jnp.ndarray, jitter: float = 1e-10):
@@ -65,3 +76,77 @@ class DenseSystem:
 
     def solve(self, damping):
         return cholesky_solve(self.H + jnp.diag(damping), self.b)
+
+
+def _r_factor(A: jnp.ndarray) -> jnp.ndarray:
+    """The ``(k, k)`` triangular factor ``R`` of ``A = QR`` for ``A`` of shape ``(m, k)``.
+
+    Rows of zeros are appended when ``m < k`` (they change neither ``AᵀA`` nor the
+    least-squares solutions), so ``R`` is always square; ``Q`` is never formed.
+    """
+    m, k = A.shape
+    if m < k:
+        A = jnp.concatenate([A, jnp.zeros((k - m, k), A.dtype)])
+    return jnp.linalg.qr(A, mode="r")
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class QRSystem:
+    """Normal equations in square-root form: ``J̃ = Q R``, ``c = Qᵀ f̃``.
+
+    ``H = RᵀR = J̃ᵀJ̃`` and ``b = −J̃ᵀ f̃ = −Rᵀ c`` (``b`` is kept as computed from
+    ``J̃`` and ``f̃`` directly, for the gradient test).  Build it with
+    :meth:`from_jacobian`.
+    """
+
+    R: jnp.ndarray  # (n, n) upper triangular
+    c: jnp.ndarray  # (n,)  Qᵀ f̃
+    b: jnp.ndarray  # (n,)  −J̃ᵀ f̃
+
+    @classmethod
+    def from_jacobian(cls, J: jnp.ndarray, f: jnp.ndarray) -> "QRSystem":
+        """From the stacked ``J̃`` ``(m, n)`` and ``f̃`` ``(m,)``: one QR of ``[J̃ | f̃]``.
+
+        The last column of the triangular factor of ``[J̃ | f̃]`` is ``Qᵀf̃`` (then
+        ``‖f̃ − J̃ J̃⁺ f̃‖``), so the orthogonal factor is not needed.
+        """
+        n = J.shape[1]
+        T = _r_factor(jnp.concatenate([J, f[:, None]], axis=1))
+        return cls(R=T[:n, :n], c=T[:n, n], b=-(J.T @ f))
+
+    def diag(self):
+        return jnp.sum(self.R * self.R, axis=0)
+
+    def gradient(self):
+        return -self.b
+
+    def matvec(self, v):
+        return self.R.T @ (self.R @ v)
+
+    def solve(self, damping, jitter: float = 1e-10):
+        """``δ = argmin ‖[R; diag(√d)] δ + [c; 0]‖``, i.e. ``(RᵀR + diag(d)) δ = −Rᵀc``.
+
+        One QR of the stacked ``(2n, n+1)`` matrix ``[[R, c], [diag(√d), 0]]`` and a
+        triangular solve.  A singular factor (``d = 0`` with rank-deficient ``J``) is
+        retried once with ``jitter · max(max diag H, 1)`` added to ``d``, as
+        :func:`cholesky_solve` does; ``ok`` is false when both fail, and ``δ`` is then
+        zero (never NaN).
+        """
+        n = self.R.shape[0]
+        top = jnp.concatenate([self.R, self.c[:, None]], axis=1)
+
+        def attempt(d):
+            bottom = jnp.concatenate([jnp.diag(jnp.sqrt(jnp.maximum(d, 0.0))), jnp.zeros((n, 1), d.dtype)], axis=1)
+            T = _r_factor(jnp.concatenate([top, bottom]))
+            x = -solve_triangular(T[:n, :n], T[:n, n], lower=False)
+            return x, jnp.all(jnp.isfinite(x))
+
+        x, ok = attempt(damping)
+
+        def retry(_):
+            scale = jnp.maximum(jnp.max(self.diag()), 1.0)
+            return attempt(damping + jitter * scale)
+
+        x, ok = jax.lax.cond(ok, lambda _: (x, ok), retry, None)
+        return jnp.where(ok, x, 0.0), ok

@@ -6,7 +6,9 @@ small protocol every solver loop uses:
 
 * ``cost(x, data)``                 ``F(x) = ½ Σ_k ρ(‖L_k r_k(x)‖²)``
 * ``linearize(x, data)``            ``(system, F(x))`` with ``system`` a
-  :class:`~jaxvio.solver.linear.DenseSystem` (Triggs-corrected ``H``, ``b``)
+  :class:`~jaxvio.solver.linear.QRSystem` (``J̃ = QR``) or a
+  :class:`~jaxvio.solver.linear.DenseSystem` (Triggs-corrected ``H``, ``b``),
+  as ``linear_solver`` says
 * ``exact_system(x, data)``         the same with the exact Hessian of ``F`` (Newton)
 * ``retract(x, δ)``                 ``x ⊞ δ`` leaf by leaf
 * ``norm(x)``                       ``‖x‖`` for the step test
@@ -25,7 +27,9 @@ import jax.numpy as jnp
 
 from .. import robust as _robust
 from ..manifold import EUCLIDEAN, Manifold
-from .linear import DenseSystem
+from .linear import DenseSystem, QRSystem
+
+LINEAR_SOLVERS = ("auto", "qr", "cholesky")
 
 
 def tree_norm(x) -> jnp.ndarray:
@@ -40,6 +44,7 @@ class DenseProblem:
     dims: tuple  # tangent dim per leaf
     kernel: object
     robust_mode: str
+    linear_solver: str  # "qr" or "cholesky" (resolved by make_problem)
 
     # ---- tangent space -------------------------------------------------------
     @property
@@ -89,6 +94,10 @@ class DenseProblem:
     def linearize(self, x, data):
         f = self.blocks(x, data)
         J = self.jacobian(x, data)
+        if self.linear_solver == "qr":
+            rho, Jt, ft = jax.vmap(lambda fk, Jk: _robust.weigh_first_order(self.kernel, fk, Jk))(f, J)
+            n = self.tangent_dim
+            return QRSystem.from_jacobian(Jt.reshape(-1, n), ft.reshape(-1)), 0.5 * jnp.sum(rho)
         rho, Jt, rf = jax.vmap(lambda fk, Jk: _robust.weigh(self.kernel, fk, Jk, self.robust_mode))(f, J)
         H = jnp.einsum("kdi,kdj->ij", Jt, Jt)
         b = -jnp.einsum("kdi,kd->i", J, rf)
@@ -102,7 +111,29 @@ class DenseProblem:
         return DenseSystem(jax.hessian(F)(d0), -jax.grad(F)(d0)), F(d0)
 
 
-def make_problem(residual_fn, x0, *, jac=None, manifolds=None, kernel=None, robust_mode="triggs") -> DenseProblem:
+def resolve_linear_solver(linear_solver: str, kernel, robust_mode: str) -> str:
+    """``"auto"`` → ``"qr"`` where the weighted system has a square-root form, else ``"cholesky"``.
+
+    QR needs residual blocks ``(J̃, f̃)`` with ``J̃ᵀJ̃ = H`` and ``J̃ᵀf̃ = −b``: plain
+    least squares, or any kernel with first-order weighting.  A down-weighting kernel
+    with the Triggs correction has none (its clipped weight can keep a gradient with
+    no curvature), so it is solved from the normal equations by Cholesky.
+    """
+    if linear_solver not in LINEAR_SOLVERS:
+        raise ValueError(f"linear_solver must be one of {LINEAR_SOLVERS}, got {linear_solver!r}")
+    sqrt_form = isinstance(kernel, _robust.L2) or robust_mode == _robust.FIRST_ORDER
+    if linear_solver == "auto":
+        return "qr" if sqrt_form else "cholesky"
+    if linear_solver == "qr" and not sqrt_form:
+        raise ValueError(
+            "linear_solver='qr' needs a square-root form of the weighted system, which a robust kernel with "
+            "robust_mode='triggs' does not have; use linear_solver='cholesky' (or 'auto'), or robust_mode='first_order'"
+        )
+    return linear_solver
+
+
+def make_problem(residual_fn, x0, *, jac=None, manifolds=None, kernel=None, robust_mode="triggs",
+                 linear_solver="auto") -> DenseProblem:
     leaves = jax.tree_util.tree_leaves(x0)
     if manifolds is None:
         manifolds = [EUCLIDEAN] * len(leaves)
@@ -125,4 +156,6 @@ def make_problem(residual_fn, x0, *, jac=None, manifolds=None, kernel=None, robu
         dims.append(m.tangent_dim(leaf))
     if robust_mode not in _robust.MODES:
         raise ValueError(f"robust_mode must be one of {_robust.MODES}, got {robust_mode!r}")
-    return DenseProblem(residual_fn, jac, manifolds, tuple(dims), _robust.get(kernel), robust_mode)
+    kernel = _robust.get(kernel)
+    linear_solver = resolve_linear_solver(linear_solver, kernel, robust_mode)
+    return DenseProblem(residual_fn, jac, manifolds, tuple(dims), kernel, robust_mode, linear_solver)
