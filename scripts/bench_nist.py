@@ -4,15 +4,22 @@
 For every problem and both NIST starting points, runs
 
 * ``jaxvio.solver.least_squares(method="lm")`` with each damping strategy
-  (nielsen, marquardt, gavin1, gavin2, gavin3),
+  (nielsen, marquardt, gavin1, gavin2, gavin3), the step solved by QR (default),
+  and nielsen once more with Cholesky of the normal equations,
 * ``method="dogleg"`` and ``method="gn"`` (Gauss-Newton with line search),
 * MINPACK's LM (``scipy.optimize.least_squares(method="lm")``) with the exact
   JAX Jacobian, and with forward differences (scipy's ``jac="2-point"``),
 
-all with the exact ``jax.jacfwd`` Jacobian where a Jacobian is passed, and prints
-Markdown tables: the LRE (correct significant digits of the worst parameter,
-``jaxvio.datasets.nist.lre``) of every run, the iteration / linear-solve counts,
-and per column the number of runs with LRE >= 6 and the compile and run times.
+all with tight tolerances (they stop at rounding level), and then both sides
+as a user calls them, at their default settings: ``least_squares(f, b0, jac=...)``
+and ``scipy.optimize.least_squares(f, b0, jac=..., method="lm")``.  The exact
+``jax.jacfwd`` Jacobian is passed wherever a Jacobian is passed.  Prints Markdown
+tables: the LRE (correct significant digits of the worst parameter,
+``jaxvio.datasets.nist.lre``) of every run beside the problem's float64 noise
+floor (``jaxvio.datasets.nist.noise_floor_lre``), the iteration / linear-solve
+counts, and per column the number of runs with LRE >= 6 and the compile and run
+times.  ``scripts/nist_portability.py`` repeats the tight LM runs under other
+instruction sets.
 
 Timing: each solver is called twice from start 1; the first call includes
 tracing and XLA compilation (of the jitted solver loop, or of the residual and
@@ -25,7 +32,6 @@ Usage::
 
     python scripts/bench_nist.py                       # print the tables
     python scripts/bench_nist.py --markdown-out docs/nist_benchmark.md
-    python scripts/bench_nist.py --write-baseline tests/nist_lre_baseline.json
     python scripts/bench_nist.py --problems Misra1a,BoxBOD --columns nielsen,minpack
 """
 
@@ -33,8 +39,8 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import math
+import os
 import pathlib
 import platform
 import sys
@@ -67,9 +73,11 @@ SOLVER_OPTIONS = dict(max_iterations=10000, gtol=0.0, xtol=1e-15, ftol=1e-15)
 # explicitly so older scipy behaves the same).
 MINPACK_OPTIONS = dict(xtol=1e-15, ftol=1e-15, gtol=1e-15, max_nfev=20000, x_scale="jac")
 
-# column key -> (header, kind, keyword arguments)
+# column key -> (header, kind, keyword arguments); kinds ending in "_defaults" get
+# none of the options above: the solver as a user calls it.
 COLUMNS = {
     "nielsen": ("LM nielsen", "jaxvio", dict(method="lm", strategy="nielsen")),
+    "nielsen_chol": ("LM nielsen, Cholesky", "jaxvio", dict(method="lm", strategy="nielsen", linear_solver="cholesky")),
     "marquardt": ("LM marquardt", "jaxvio", dict(method="lm", strategy="marquardt")),
     "gavin1": ("LM gavin1", "jaxvio", dict(method="lm", strategy="gavin1")),
     "gavin2": ("LM gavin2", "jaxvio", dict(method="lm", strategy="gavin2")),
@@ -78,7 +86,21 @@ COLUMNS = {
     "gn": ("Gauss-Newton", "jaxvio", dict(method="gn")),
     "minpack": ("MINPACK (exact J)", "minpack", dict(jac=True)),
     "minpack_fd": ("MINPACK (2-point FD)", "minpack", dict(jac=False)),
+    "defaults": ("jaxvio defaults", "jaxvio_defaults", {}),
+    "minpack_defaults": ("MINPACK defaults", "minpack_defaults", dict(jac=True)),
 }
+DEFAULT_COLUMNS = ("defaults", "minpack_defaults")
+
+
+def cpu_name() -> str:
+    """The CPU's model name (as lscpu prints it), or the architecture."""
+    try:
+        for line in pathlib.Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
 
 
 @dataclasses.dataclass
@@ -187,8 +209,12 @@ def benchmark(names, columns, options, *, log=sys.stderr):
             _, kind, kw = COLUMNS[col]
             if kind == "jaxvio":
                 cell = run_jaxvio(p, kw, options)
-            else:
+            elif kind == "jaxvio_defaults":
+                cell = run_jaxvio(p, kw, {})
+            elif kind == "minpack":
                 cell = run_minpack(p, kw["jac"], MINPACK_OPTIONS)
+            else:
+                cell = run_minpack(p, kw["jac"], {})
             results[name, col] = cell
             lres = " ".join(f"{_floor1(r.lre):5.1f}" if not r.error else "  err" for r in cell.runs)
             print(f"  {name:9s} {col:11s} LRE {lres}  compile {cell.compile_s:6.2f}s", file=log, flush=True)
@@ -226,14 +252,42 @@ def markdown(names, columns, results, options) -> str:
     )
     minpack_args = ", ".join(f"{k}={v!r}" for k, v in MINPACK_OPTIONS.items())
     out.append(
-        f"jaxvio options (all problems, all methods): `{options}`, tau = strategy default. "
+        f"Tight settings. jaxvio options (all problems, all methods): `{options}`, tau = strategy default. "
         f"MINPACK: `scipy.optimize.least_squares(method='lm', {minpack_args})`.\n"
     )
     out.append(
+        "Default settings. \"jaxvio defaults\": `least_squares(f, b0, args=(x, y), jac=jac)`; "
+        "\"MINPACK defaults\": `scipy.optimize.least_squares(f, b0, jac=jac, method='lm')` "
+        "(ftol = xtol = gtol = 1e-8, max_nfev = 100·n, x_scale='jac').\n"
+    )
+    flags = ", ".join(f"{k}={os.environ[k]}" for k in ("XLA_FLAGS", "OPENBLAS_CORETYPE") if os.environ.get(k))
+    out.append(
         f"Environment: Python {platform.python_version()}, jax {jax.__version__} "
         f"({jax.default_backend()}), scipy {scipy.__version__}, numpy {np.__version__}, "
-        f"jaxvio {jaxvio.__version__}, {platform.machine()}.\n"
+        f"jaxvio {jaxvio.__version__}, {platform.machine()} ({cpu_name()}){', ' + flags if flags else ''}.\n"
     )
+    out.append(
+        "Past the noise floor (column \"floor\", `nist.noise_floor_lre`: the digits float64 "
+        "cost comparisons can resolve) the last digits are rounding noise: they move by up to "
+        "~3 digits between CPUs (`scripts/nist_portability.py`), so compare columns by their "
+        "pass counts, not digit by digit.\n"
+    )
+
+    # defaults against defaults
+    dcols = [c for c in DEFAULT_COLUMNS if c in columns]
+    if dcols:
+        out.append("## Defaults against defaults\n")
+        out.append("| | " + " | ".join(COLUMNS[c][0] for c in dcols) + " |")
+        out.append("|---|" + "---:|" * len(dcols))
+        for label, fn in (
+            (f"runs with LRE >= {PASS_DIGITS:g} (of {2 * len(names)})",
+             lambda c: str(sum((not r.error) and r.lre >= PASS_DIGITS for n in names for r in results[n, c].runs))),
+            ("median LRE", lambda c: f"{np.nanmedian([r.lre for n in names for r in results[n, c].runs]):.1f}"),
+            ("iterations (MINPACK: residual evals), total",
+             lambda c: str(sum(max(r.iterations, 0) for n in names for r in results[n, c].runs))),
+        ):
+            out.append(f"| {label} | " + " | ".join(fn(c) for c in dcols) + " |")
+        out.append("")
 
     # summary
     out.append("## Summary\n")
@@ -267,13 +321,14 @@ def markdown(names, columns, results, options) -> str:
 
     # LRE table
     out.append("## LRE per run\n")
-    out.append("| problem | difficulty | start | " + " | ".join(heads) + " |")
-    out.append("|---|---|---:|" + "---:|" * len(columns))
+    out.append("| problem | difficulty | start | floor | " + " | ".join(heads) + " |")
+    out.append("|---|---|---:|---:|" + "---:|" * len(columns))
     for n in names:
         p = nist.load(n)
+        floor = f"{nist.noise_floor_lre(n):.1f}"
         for s in (0, 1):
             cells = [_fmt_lre(results[n, c].runs[s]) for c in columns]
-            out.append(f"| {n} | {p.difficulty} | {s + 1} | " + " | ".join(cells) + " |")
+            out.append(f"| {n} | {p.difficulty} | {s + 1} | {floor} | " + " | ".join(cells) + " |")
     out.append("")
 
     # iterations table
@@ -314,47 +369,12 @@ def markdown(names, columns, results, options) -> str:
     return "\n".join(out)
 
 
-def write_baseline(path, names, results, options, column="nielsen"):
-    """LRE of each run, rounded *down* to one decimal, for tests/test_nist.py."""
-    _, kind, kw = COLUMNS[column]
-    assert kind == "jaxvio"
-    table = {}
-    for n in names:
-        vals = []
-        for r in results[n, column].runs:
-            if r.error:
-                raise RuntimeError(f"{n}: {r.error}")
-            vals.append(_floor1(r.lre))
-        table[n] = vals
-    doc = {
-        "description": (
-            "LRE (correct significant digits, jaxvio.datasets.nist.lre) of jaxvio.solver.least_squares "
-            "on the NIST StRD problems from start 1 and start 2, rounded down to 1 decimal. "
-            "tests/test_nist.py requires lre >= value - 0.05. Regenerate with "
-            "`python scripts/bench_nist.py --columns nielsen --write-baseline tests/nist_lre_baseline.json`."
-        ),
-        "method": kw["method"],
-        "strategy": kw["strategy"],
-        "options": options,
-        "generated_with": {"jax": jax.__version__, "numpy": np.__version__, "python": platform.python_version()},
-        "lre": table,
-    }
-    # one line per problem, for readable diffs
-    body = json.dumps({k: v for k, v in doc.items() if k != "lre"}, indent=1)[:-2]
-    rows = ",\n".join(f"  {json.dumps(n)}: {json.dumps(v)}" for n, v in table.items())
-    text = body + ',\n "lre": {\n' + rows + "\n }\n}\n"
-    assert json.loads(text) == doc
-    pathlib.Path(path).write_text(text)
-
-
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--problems", help="comma-separated subset of problem names (default: all 27)")
     ap.add_argument("--columns", default=",".join(COLUMNS),
                     help=f"comma-separated subset of {','.join(COLUMNS)} (default: all)")
     ap.add_argument("--markdown-out", metavar="PATH", help="also write the Markdown tables to PATH")
-    ap.add_argument("--write-baseline", metavar="PATH",
-                    help="write the LM-nielsen LRE table (rounded down to 0.1) as JSON to PATH")
     ap.add_argument("--max-iterations", type=int, default=SOLVER_OPTIONS["max_iterations"])
     ap.add_argument("--quiet", action="store_true", help="no per-problem progress on stderr")
     a = ap.parse_args(argv)
@@ -364,10 +384,6 @@ def main(argv=None):
     for c in columns:
         if c not in COLUMNS:
             ap.error(f"unknown column {c!r}; choose from {', '.join(COLUMNS)}")
-    if a.write_baseline and "nielsen" not in columns:
-        ap.error("--write-baseline needs the nielsen column")
-    if a.write_baseline and len(names) != len(nist.names()):
-        ap.error("--write-baseline needs all 27 problems (leave out --problems)")
     options = dict(SOLVER_OPTIONS, max_iterations=a.max_iterations)
 
     log = open("/dev/null", "w") if a.quiet else sys.stderr
@@ -378,8 +394,6 @@ def main(argv=None):
     print(text)
     if a.markdown_out:
         pathlib.Path(a.markdown_out).write_text(text)
-    if a.write_baseline:
-        write_baseline(a.write_baseline, names, results, options)
 
 
 if __name__ == "__main__":

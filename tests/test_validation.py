@@ -196,8 +196,13 @@ CASES = {
     (LS, "method", "one of METHODS"): (lambda: least_squares(f_lin, X3, method="bfgs"), ValueError, "method must be"),
     (LS, "strategy", "a known damping strategy"):
         (lambda: least_squares(f_lin, X3, strategy="fast"), ValueError, "damping strategy 'fast'"),
-    (LS, "max_iterations", "int ≥ 1"):
+    (LS, "max_iterations", "int ≥ 1 or None"):
         (lambda: least_squares(f_lin, X3, max_iterations=0), ValueError, "max_iterations must be a positive int"),
+    (LS, "linear_solver", "'auto', 'qr' or 'cholesky'"):
+        (lambda: least_squares(f_lin, X3, linear_solver="lu"), ValueError, "linear_solver must be one of"),
+    (LS, "linear_solver='qr'", "a square-root form: no kernel, or robust_mode='first_order'"):
+        (lambda: least_squares(f_lin, X3, loss="cauchy", linear_solver="qr"), ValueError,
+         "linear_solver='qr' needs a square-root form"),
     (LS, "gtol, xtol, ftol, cost_tol, radius0, mu_max", "finite, ≥ 0"):
         (lambda: least_squares(f_lin, X3, xtol=-1.0), ValueError, "xtol must be a finite number >= 0"),
     (LS, "tau", "finite, > 0"): (lambda: least_squares(f_lin, X3, tau=0.0), ValueError, "tau must be a finite number > 0"),

@@ -544,9 +544,9 @@ def noise_floor_lre(problem: NistProblem | str) -> float:
     Jacobian).  This is an estimate, not a bound, of where such solvers stop,
     and it depends on the problem alone: on no solver, and on no CPU.  The linear
     algebra's own error (``u·cond(J_s)`` by QR, ``u·cond(J_s)²`` by the normal
-    equations) is far smaller on these problems.  Measured over three instruction
-    sets and both linear solvers, jaxvio's LM ends 0.4-2.7 digits above this floor
-    on every run (``docs/nist.md``).
+    equations) is far smaller on these problems.  Measured under three instruction
+    sets and both linear solvers, the lowest LRE of jaxvio's LM is 0.2 to 3.1 digits
+    above this floor on each of the 54 runs (``docs/nist_portability.md``).
     """
     p = _as_problem(problem)
     f, jac, (x, y) = residual_with_args(p)
