@@ -269,7 +269,7 @@ def markdown(names, columns, results, options) -> str:
     out.append(
         "Past the noise floor (column \"floor\", `nist.noise_floor_lre`: the digits float64 "
         "cost comparisons can resolve) the last digits are rounding noise: they move by up to "
-        "~3 digits between CPUs (`scripts/nist_portability.py`), so compare columns by their "
+        "~4 digits between CPUs (`scripts/nist_portability.py`), so compare columns by their "
         "pass counts, not digit by digit.\n"
     )
 

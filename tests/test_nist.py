@@ -11,9 +11,9 @@
 (d) both at their default settings: jaxvio passes at least as often as MINPACK.
 
 Nothing here compares with digits recorded on another machine.  Past the noise
-floor the last digits are rounding noise, and they move by up to ~3 digits
+floor the last digits are rounding noise, and they move by up to ~4 digits
 between CPUs (FMA, vector width and the vectorized ``exp`` change how the final
-steps are accepted); see docs/nist.md.  Every floor below is computed from the
+steps are accepted); see docs/nist_portability.md.  Every floor below is computed from the
 problem in the same run.
 
 LRE ("log relative error") = number of correct significant digits of the worst
@@ -54,7 +54,7 @@ MINPACK_OPTIONS = dict(xtol=1e-15, ftol=1e-15, gtol=1e-15, max_nfev=20000, x_sca
 # start 1 ends at the b2 -> large plateau (b1*(1-exp(-b2 x)) ~ b1).
 MINPACK_KNOWN_FAILURES = {("BoxBOD", 1)}
 # Runs MINPACK solves at its defaults and jaxvio does not at its own: MGH10 from
-# start 1 needs ~5200 LM iterations with the seed's undamped-scale μI damping
+# start 1 needs ~5200 LM iterations with the seed's unscaled μI damping
 # (MINPACK's column scaling takes 291 evaluations), over the default 100·(n+1) = 400.
 DEFAULTS_KNOWN_GAPS = {("MGH10", 1)}
 
