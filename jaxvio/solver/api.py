@@ -28,6 +28,7 @@ from .problem import DenseProblem, make_problem
 from .result import Result
 
 METHODS = ("lm", "dogleg", "gauss_newton", "newton", "steepest_descent")
+_ALIASES = {"gn": "gauss_newton", "sd": "steepest_descent", "levenberg_marquardt": "lm"}
 
 # Default iteration budget: MINPACK's lmder allows 100·(n+1) residual evaluations,
 # and one iteration here costs one trial evaluation; capped so that the trace arrays
@@ -39,7 +40,6 @@ MAX_DEFAULT_ITERATIONS = 10_000
 def default_max_iterations(n: int) -> int:
     """``min(100·(n + 1), 10 000)`` for ``n`` unknowns (tangent dimension)."""
     return min(ITERATIONS_PER_UNKNOWN * (n + 1), MAX_DEFAULT_ITERATIONS)
-_ALIASES = {"gn": "gauss_newton", "sd": "steepest_descent", "levenberg_marquardt": "lm"}
 
 
 def run(problem, x0, data, tol: Tolerances, *, method: str, strategy: str, max_iterations: int) -> Result:

@@ -12,9 +12,10 @@ Two dense versions:
 * :class:`QRSystem` keeps the normal equations in square-root form, ``J̃ = Q R``,
   and solves the damped step as the least-squares problem
   ``min ‖[R; √D] δ + [c; 0]‖`` by QR (MINPACK's ``qrsolv``).  Its rounding error
-  grows with ``cond(J)``, not ``cond(JᵀJ) = cond(J)²``: on badly conditioned small
-  problems (NIST Hahn1, MGH10, Bennett5) it keeps several more digits, and those
-  digits no longer depend on the CPU's instruction set.
+  grows with ``cond(J)``, not ``cond(JᵀJ) = cond(J)²``: a one-step linear fit with
+  cond(J) = 3.6e6 keeps 10 digits by QR and 4 by Cholesky.  (On NIST both end at
+  the float64 noise floor of the cost, where the last digits depend on the CPU
+  whichever solver is used: ``docs/nist_portability.md``.)
 * :class:`DenseSystem` holds ``H = JᵀJ`` itself and solves by Cholesky; the
   Hessian of Newton's method and robust kernels with the clipped Triggs weight
   (which has no square-root residual form) need it.
@@ -32,6 +33,17 @@ import jax.numpy as jnp
 from jax.scipy.linalg import cho_solve, solve_triangular
 
 
+def _attempt_twice(attempt, first, second):
+    """``attempt(first)``; if its ``ok`` is false, ``attempt(second())`` once.
+
+    Returns ``(x, ok)`` with ``x`` zero (never NaN) when both attempts fail.
+    ``second`` is a thunk, evaluated only on the retry branch.
+    """
+    x, ok = attempt(first)
+    x, ok = jax.lax.cond(ok, lambda _: (x, ok), lambda _: attempt(second()), None)
+    return jnp.where(ok, x, 0.0), ok
+
+
 def cholesky_solve(A: jnp.ndarray, b: jnp.ndarray, jitter: float = 1e-10):
     """Solve ``A x = b`` for symmetric ``A`` by Cholesky.
 
@@ -47,14 +59,11 @@ def cholesky_solve(A: jnp.ndarray, b: jnp.ndarray, jitter: float = 1e-10):
         x = cho_solve((L, True), b)
         return x, jnp.all(jnp.isfinite(x))
 
-    x, ok = attempt(A)
-
-    def retry(_):
+    def jittered():
         scale = jnp.maximum(jnp.max(jnp.abs(jnp.diag(A))), 1.0)
-        return attempt(A + jitter * scale * jnp.eye(n, dtype=A.dtype))
+        return A + jitter * scale * jnp.eye(n, dtype=A.dtype)
 
-    x, ok = jax.lax.cond(ok, lambda _: (x, ok), retry, None)
-    return jnp.where(ok, x, 0.0), ok
+    return _attempt_twice(attempt, A, jittered)
 
 
 @jax.tree_util.register_dataclass
@@ -142,11 +151,4 @@ class QRSystem:
             x = -solve_triangular(T[:n, :n], T[:n, n], lower=False)
             return x, jnp.all(jnp.isfinite(x))
 
-        x, ok = attempt(damping)
-
-        def retry(_):
-            scale = jnp.maximum(jnp.max(self.diag()), 1.0)
-            return attempt(damping + jitter * scale)
-
-        x, ok = jax.lax.cond(ok, lambda _: (x, ok), retry, None)
-        return jnp.where(ok, x, 0.0), ok
+        return _attempt_twice(attempt, damping, lambda: damping + jitter * jnp.maximum(jnp.max(self.diag()), 1.0))
