@@ -745,10 +745,13 @@ def _pad_samples(t, acc, gyr):
     """Pad a segment to :func:`_bucket` samples.  The padding continues the time grid
     with the last interval and repeats the last sample; its steps are masked out in
     :func:`_preintegrate_core`, so the result equals the unpadded one exactly."""
-    n = t.shape[0]
-    extra = _bucket(n) - n
-    if extra == 0:
-        return t, acc, gyr
+    extra = _bucket(t.shape[0]) - t.shape[0]
+    return (t, acc, gyr) if extra == 0 else _padded(t, acc, gyr, extra)
+
+
+@partial(jax.jit, static_argnums=3)
+def _padded(t, acc, gyr, extra):
+    """:func:`_pad_samples`' padding as one compiled call (a few small ops, once per frame)."""
     step = t[-1] - t[-2]
     t = jnp.concatenate([t, t[-1] + step * jnp.arange(1, extra + 1, dtype=t.dtype)])
     acc = jnp.concatenate([acc, jnp.repeat(acc[-1:], extra, axis=0)])
@@ -1509,10 +1512,12 @@ def update_bias(pre: Preintegrated, b_a, b_g, *, acc_threshold: float = 0.1, gyr
     return lax.cond(moved, lambda p: repropagate(p, b_a, b_g), lambda p: p, pre)
 
 
+@jax.jit
 def predict(pose_i, sb_i, pre: Preintegrated, gravity=G_W):
     """State at ``j`` from state ``i`` and the (bias-corrected) deltas (seed eq. 32).
 
-    Returns ``(pose_j (7,), sb_j (9,))``; the biases are carried over.
+    Returns ``(pose_j (7,), sb_j (9,))``; the biases are carried over.  Compiled (the
+    estimator and dead reckoning call it once per frame).
     """
     p_i, q_i = pose_i[:3], pose_i[3:7]
     v_i, ba, bg = sb_i[:3], sb_i[3:6], sb_i[6:9]

@@ -1,7 +1,37 @@
+"""Shared fixtures, and one persistent XLA compilation cache for the whole test session.
+
+The CLI tests, the notebooks and the semi-real runs each start a fresh Python process
+that compiles the same window solve, marginalization and preintegration programs
+(about 30 s per process).  The session's cache, a temporary folder that the pytest
+process creates, the xdist workers and every subprocess inherit through
+``JAX_COMPILATION_CACHE_DIR`` and that is removed at the end, compiles each of them
+once.  A cache the caller has set already is used as it is and kept.
+"""
+
+import os
+import shutil
+import tempfile
+
+import jax
 import numpy as np
 import pytest
 
 import jaxvio  # noqa: F401  (enables float64)
+
+_CACHE_ENV = "JAX_COMPILATION_CACHE_DIR"
+_OWN_CACHE = None
+if not os.environ.get(_CACHE_ENV):  # the first pytest process of the session (not an xdist worker)
+    _OWN_CACHE = tempfile.mkdtemp(prefix="jaxvio-test-xla-cache-")
+    os.environ[_CACHE_ENV] = _OWN_CACHE
+    os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.2")
+jax.config.update("jax_compilation_cache_dir", os.environ[_CACHE_ENV])
+jax.config.update("jax_persistent_cache_min_compile_time_secs",
+                  float(os.environ.get("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.2")))
+
+
+def pytest_unconfigure(config):
+    if _OWN_CACHE is not None:
+        shutil.rmtree(_OWN_CACHE, ignore_errors=True)
 
 
 @pytest.fixture

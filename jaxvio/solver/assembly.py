@@ -8,8 +8,9 @@ split as the Schur complement wants them (:mod:`jaxvio.solver.schur`)::
     l side: M landmark blocks of b coordinates (inverse depths: b = 1; points: 3)
 
 Each factor contributes, per pair of its block arguments ``(a, c)``,
-``J̃_aᵀ J̃_c`` at block ``(idx_a, idx_c)``: one scatter-add per group and pair shape into
-``H_pp`` (only the upper half, ``H = A + Aᵀ``), into the coupling ``H_pl``
+``J̃_aᵀ J̃_c`` at block ``(idx_a, idx_c)``: one segment sum per group and pair into
+``H_pp`` (only the upper half, ``H = A + Aᵀ``; a diagonal pair ``(a, a)`` sums only the
+``w(w+1)/2`` distinct entries of its symmetric block), into the coupling ``H_pl``
 (:class:`~jaxvio.solver.schur.LeadingRowsCross` — dense over the ``k`` leading
 coordinates of each p block that landmarks touch — or, given a pair layout,
 :class:`~jaxvio.solver.schur.BlockSparseCross` with one block per factor), and a
@@ -69,6 +70,27 @@ def _outer(A, B):
     for r in range(1, A.shape[0]):
         out = out + A[r, :, None, :] * B[r, None, :, :]
     return out
+
+
+def _gram_packed(A):
+    """The upper triangle of ``Aᵀ A`` per factor, row by row: ``(d, w, K) → (w(w+1)/2, K)``
+    (a diagonal block is symmetric: summing its ``w(w+1)/2`` distinct entries instead of
+    ``w²`` nearly halves the work of the largest sums of the assembly)."""
+    iu, ju = np.triu_indices(A.shape[1])
+    if A.shape[0] > 4:
+        return jnp.einsum("rtk,rtk->tk", A[:, iu], A[:, ju])
+    out = A[0, iu] * A[0, ju]
+    for r in range(1, A.shape[0]):
+        out = out + A[r, iu] * A[r, ju]
+    return out
+
+
+def _unpack_symmetric(Y, w):
+    """``(n, w(w+1)/2)`` upper triangles (row by row) → ``(n, w, w)`` symmetric blocks."""
+    iu, ju = np.triu_indices(w)
+    where = np.zeros((w, w), np.int32)
+    where[iu, ju] = where[ju, iu] = np.arange(iu.size)
+    return Y[:, where]
 
 
 def _tdot(J, v):
@@ -149,22 +171,15 @@ def schur_system(groups, x, layout: Layout, *, dense_terms=(), p_live=None, pair
         for idx, _, lo, _, J0 in ps:
             w = J0.shape[1]
             b_p = b_p + _place(_segment_sum(-_tdot(J0, rf), idx, R), lo, w, r, 1)
-        # H_pp: the pairs (a ≤ c), grouped by block shape so that one scatter serves several
-        # (a diagonal pair (a, a) lands in block (idx_a, idx_a): summed by idx_a alone)
-        by_shape = {}
+        # H_pp: the pairs (a ≤ c); a diagonal pair (a, a) lands in block (idx_a, idx_a),
+        # summed by idx_a alone, from the distinct entries of the symmetric J̃_aᵀJ̃_a
         for i, (ia, _, la, Ja, _) in enumerate(ps):
-            for j, (ic, _, lc, Jc, _) in enumerate(ps[i:]):
-                X = _outer(Ja, Jc)
-                key = (j == 0, la, Ja.shape[1], lc, Jc.shape[1])
-                by_shape.setdefault(key, []).append((ia if j == 0 else ia * R + ic, 0.5 * X if j == 0 else X))
-        for (diagonal, la, wa, lc, wc), items in by_shape.items():
-            seg = jnp.concatenate([s_ for s_, _ in items])
-            X = jnp.concatenate([u for _, u in items], axis=-1)
-            if diagonal:  # ½ J̃_aᵀJ̃_a: A + Aᵀ adds it twice
-                Y = _place(_place(_segment_sum(X, seg, R), la, wa, r, 1), lc, wc, r, 2)
-                A = A.at[jnp.arange(R), jnp.arange(R)].add(Y)
-            else:
-                Y = _segment_sum(X, seg, R * R).reshape(R, R, wa, wc)
+            wa = Ja.shape[1]
+            Y = _unpack_symmetric(_segment_sum(_gram_packed(Ja), ia, R), wa)
+            A = A.at[jnp.arange(R), jnp.arange(R)].add(_place(_place(0.5 * Y, la, wa, r, 1), la, wa, r, 2))
+            for ic, _, lc, Jc, _ in ps[i + 1:]:
+                wc = Jc.shape[1]
+                Y = _segment_sum(_outer(Ja, Jc), ia * R + ic, R * R).reshape(R, R, wa, wc)
                 A = A + _place(_place(Y, la, wa, r, 2), lc, wc, r, 3)
         for il, _, lo_l, Jl, Jl0 in ls:
             wl = Jl.shape[1]

@@ -55,7 +55,9 @@ def _attempt_twice(attempt, first, second, *operands):
 
 
 def _chol_attempt(M, b):
-    L = jnp.linalg.cholesky(M)
+    # M is symmetric, so Mᵀ has the same factor, and Mᵀ of a row-major M is already in
+    # the column-major layout LAPACK reads: no transposing (and symmetrizing) copy.
+    L = jax.lax.linalg.cholesky(M.T, symmetrize_input=False)
     x = cho_solve((L, True), b)
     return x, jnp.all(jnp.isfinite(x))
 
