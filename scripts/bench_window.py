@@ -1,7 +1,7 @@
 """Benchmark: one sliding-window solve, jaxvio against GTSAM in the same run.
 
     OPENBLAS_NUM_THREADS=1 python scripts/bench_window.py [--iterations 10] [--repeats 20]
-        [--gtsam-repeats 7] [--no-gtsam] [--peak-n 2000]
+        [--gtsam-repeats 11] [--no-gtsam] [--peak-n 2000]
 
 Two windows are posed from raw measurements of the simulator with the public
 constructor (:func:`jaxvio.window_builder.window_from_sequence`: ground-truth start with
@@ -28,7 +28,10 @@ Tables (Markdown):
    landmark, CombinedImuFactor, GenericProjectionFactorCal3_S2 + Cauchy(1) on the
    normalized plane, gauge priors on the first frame (the same sigmas), or jaxvio's prior
    as one dense factor; LevenbergMarquardtOptimizer with the same iteration count.
-   ``optimize()`` is timed apart from the graph build; ratios GTSAM / jaxvio.
+   ``optimize()`` is timed apart from the graph build; each GTSAM run is paired with
+   5 jaxvio solves timed just before it (their median), and the ratio GTSAM / jaxvio
+   is the median over ``--gtsam-repeats`` such rounds (with its range), so a drift of
+   the shared machine's speed between rounds cancels.
 
 The load average before the run says whether the machine was idle (2 cores: below ~0.3).
 """
@@ -127,7 +130,7 @@ def measure(name, x, d, prob, a, tol):
                 flops=flops, hlo=n_all, body=n_body, result=res)
 
 
-def gtsam_rows(x, d, seq, prob, t_solve, iterations, repeats):
+def gtsam_rows(x, d, seq, prob, jaxvio_solve, iterations, repeats):
     try:
         import gtsam  # noqa: F401
     except ImportError:
@@ -140,9 +143,9 @@ def gtsam_rows(x, d, seq, prob, t_solve, iterations, repeats):
     segments = [seq.imu_segment(t[a], t[b]) for a, b in zip(KEYFRAMES[:-1], KEYFRAMES[1:])]
     print("\n### GTSAM peer on the bench window (LevenbergMarquardtOptimizer, CombinedImuFactor, "
           "GenericProjectionFactorCal3_S2 + Cauchy(1))\n")
-    print("| GTSAM variant | factors (IMU / projection / prior) | build | optimize() | iterations | error initial → final "
-          "| GTSAM / jaxvio per solve |")
-    print("|---|---|---|---|---|---|---|")
+    print("| GTSAM variant | factors (IMU / projection / prior) | build | optimize() | jaxvio solve, same rounds | "
+          "iterations | error initial → final | GTSAM / jaxvio per solve: median of rounds (range) |")
+    print("|---|---|---|---|---|---|---|---|")
     for prior in ("gauge", "dense"):
         tb = []
         for _ in range(repeats):
@@ -151,15 +154,18 @@ def gtsam_rows(x, d, seq, prob, t_solve, iterations, repeats):
             tb.append(time.perf_counter() - t0)
         e0 = graph.error(values)
         params = gw.lm_params(iterations, zero_tolerances=True)
-        ts = []
-        for _ in range(repeats):
+        ts, tj = [], []
+        for _ in range(repeats):  # paired rounds: the machine's speed drifts between them
+            tj.append(timed(jaxvio_solve, 5, warm=False))
             t0 = time.perf_counter()
             _, it, e1 = gw.optimize(graph, values, params)
             ts.append(time.perf_counter() - t0)
-        tg = float(np.median(ts))
+        tg, tjm = float(np.median(ts)), float(np.median(tj))
+        ratio = float(np.median(np.array(ts) / np.array(tj)))
         label = "gauge priors on frame 0" if prior == "gauge" else "jaxvio's first-frame prior as one dense factor"
         print(f"| {label} | {c['imu']} / {c['projection']} / {c['prior']} | {1e3 * np.median(tb):.1f} ms | "
-              f"{1e3 * tg:.1f} ms | {it} | {e0:.1f} → {e1:.1f} | **{tg / t_solve:.2f}** |")
+              f"{1e3 * tg:.1f} ms | {1e3 * tjm:.2f} ms | {it} | {e0:.1f} → {e1:.1f} | **{ratio:.2f}** "
+              f"({np.min(np.array(ts) / np.array(tj)):.2f}–{np.max(np.array(ts) / np.array(tj)):.2f}) |")
     print(f"\nGTSAM has a 3-D point per landmark, so each landmark also gets its host observation as a projection "
           f"factor ({c['projection'] - int(np.asarray(act).sum())} of them); tolerances 0, {iterations} iterations.")
 
@@ -168,7 +174,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--iterations", type=int, default=10, help="LM iterations per solve (jaxvio and GTSAM)")
     ap.add_argument("--repeats", type=int, default=20, help="timed runs per jaxvio measurement (median)")
-    ap.add_argument("--gtsam-repeats", type=int, default=7, help="timed GTSAM builds / optimize() runs (median)")
+    ap.add_argument("--gtsam-repeats", type=int, default=11, help="paired rounds: one GTSAM optimize(), five jaxvio solves")
     ap.add_argument("--no-gtsam", action="store_true", help="skip the GTSAM peer")
     ap.add_argument("--peak-n", type=int, default=2000, help="size of the matmul that measures the peak")
     a = ap.parse_args()
@@ -206,7 +212,8 @@ def main():
     print(f"\njaxvio bench window: cost {float(res.initial_cost):.1f} → {float(res.cost):.1f} in "
           f"{int(res.iterations)} iterations ({int(res.accepted_steps)} accepted)")
     if not a.no_gtsam:
-        gtsam_rows(xb, db, seq, prob, rows[0]["solve"], a.iterations, a.gtsam_repeats)
+        gtsam_rows(xb, db, seq, prob, lambda: solve_window(prob, xb, db, max_iterations=a.iterations, tol=tol),
+                   a.iterations, a.gtsam_repeats)
 
 
 if __name__ == "__main__":
