@@ -5,7 +5,8 @@ that compiles the same window solve, marginalization and preintegration programs
 (about 30 s per process).  The session's cache, a temporary folder that the pytest
 process creates, the xdist workers and every subprocess inherit through
 ``JAX_COMPILATION_CACHE_DIR`` and that is removed at the end, compiles each of them
-once.  A cache the caller has set already is used as it is and kept.
+once.  A cache the caller has set already is used as it is and kept.  The long tests
+are collected first (:func:`pytest_collection_modifyitems`).
 """
 
 import os
@@ -27,6 +28,13 @@ if not os.environ.get(_CACHE_ENV):  # the first pytest process of the session (n
 jax.config.update("jax_compilation_cache_dir", os.environ[_CACHE_ENV])
 jax.config.update("jax_persistent_cache_min_compile_time_secs",
                   float(os.environ.get("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.2")))
+
+
+def pytest_collection_modifyitems(config, items):
+    """The long tests first (``slow``, then the notebooks): the two xdist workers then
+    start on them at once, and the short ones fill in, instead of one long test ending
+    the run alone."""
+    items.sort(key=lambda item: (item.get_closest_marker("slow") is None, "test_notebooks" not in item.nodeid))
 
 
 def pytest_unconfigure(config):

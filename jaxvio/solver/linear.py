@@ -55,8 +55,9 @@ def _attempt_twice(attempt, first, second, *operands):
 
 
 def _chol_attempt(M, b):
-    # M is symmetric, so Mᵀ has the same factor, and Mᵀ of a row-major M is already in
-    # the column-major layout LAPACK reads: no transposing (and symmetrizing) copy.
+    # M is symmetric, so Mᵀ has the same factor; LAPACK reads one triangle of it in
+    # column-major order, which XLA fuses into the op that forms M, without first
+    # symmetrizing (M + Mᵀ)/2 (a second, transposed pass over M).
     L = jax.lax.linalg.cholesky(M.T, symmetrize_input=False)
     x = cho_solve((L, True), b)
     return x, jnp.all(jnp.isfinite(x))
