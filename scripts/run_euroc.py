@@ -40,11 +40,12 @@ import numpy as np  # noqa: E402
 import jaxvio  # noqa: E402,F401
 from jaxvio import semireal, so3  # noqa: E402
 from jaxvio.datasets import sequence  # noqa: E402
-from jaxvio.eval import _qconj, _qmul, _qrotate  # noqa: E402
 from jaxvio.window import WindowConfig  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 _log = jax.jit(jax.vmap(so3.log))
+_relative = jax.jit(jax.vmap(lambda a, b: so3.mul(so3.conj(a), b)))  # q_a* ⊗ q_b per row
+_rotate = jax.jit(jax.vmap(so3.rotate))
 
 
 def default_data() -> Path:
@@ -70,7 +71,7 @@ def gravity_at_rest(seq, t_max: float = 3.0, speed: float = 0.02) -> dict:
     t = seq.imu.t[sel]
     q = semireal.interpolate_poses(gt.t, gt.poses, t)[:, 3:]
     ba = semireal.interpolate_rows(gt.t, gt.bias_acc, t) if gt.bias_acc is not None else np.zeros((t.size, 3))
-    g = _qrotate(q, seq.imu.acc[sel] - ba).mean(axis=0)
+    g = np.asarray(_rotate(q, seq.imu.acc[sel] - ba)).mean(axis=0)
     return {"n": int(t.size), "span": (float(lo), float(hi)), "g": g, "norm": float(np.linalg.norm(g)),
             "horizontal": float(np.linalg.norm(g[:2])),
             "tilt_deg": float(np.degrees(np.arctan2(np.linalg.norm(g[:2]), g[2])))}
@@ -84,7 +85,7 @@ def gyro_time_offset(seq, max_offset: float = 0.03, step: float = 2.5e-4) -> dic
     gt, imu = seq.groundtruth, seq.imu
     q = gt.q / np.linalg.norm(gt.q, axis=1, keepdims=True)
     dt = np.diff(gt.t)
-    w_gt = np.asarray(_log(_qmul(_qconj(q[:-1]), q[1:]))) / dt[:, None]
+    w_gt = np.asarray(_log(_relative(q[:-1], q[1:]))) / dt[:, None]
     fit_bias = gt.bias_gyro is None  # pose-only ground truth: fit a constant gyro bias at each shift
     bg = np.zeros((dt.size, 3)) if fit_bias else 0.5 * (gt.bias_gyro[:-1] + gt.bias_gyro[1:])
     # cumulative integral of the gyro (trapezoid), for interval means at any shift
