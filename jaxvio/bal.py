@@ -48,6 +48,7 @@ import numpy as np
 from . import robust as _robust
 from .factors import bal as _factor
 from .solver import lm as _lm
+from .solver import xla_options as _xla_options
 from .solver.common import Tolerances
 from .solver.damping import Strategy
 from .solver.damping import get as _strategy
@@ -233,7 +234,7 @@ class BALSolution:
         return MESSAGES[self.status]
 
 
-@partial(jax.jit, static_argnames=("problem", "strategy", "max_iterations"))
+@partial(_xla_options.jit, static_argnames=("problem", "strategy", "max_iterations"))
 def _solve_bal(problem: BALProblem, x: BALState, data: BALObservations, tol: Tolerances, strategy: Strategy,
                max_iterations: int) -> Result:
     return _lm.solve(problem, x, data, tol, strategy=strategy, max_iterations=max_iterations)

@@ -36,6 +36,7 @@ import numpy as np
 from .problem import WindowData, WindowProblem, WindowState, check_window, with_prior_gram
 from .solver import Tolerances
 from .solver import lm as _lm
+from .solver import xla_options as _xla_options
 from .solver.damping import get as _strategy
 from .window import window_tolerances
 
@@ -94,13 +95,13 @@ def _default_chunk():
     return CHUNK if jax.default_backend() == "cpu" else None
 
 
-@partial(jax.jit, static_argnames=("problem", "max_iterations", "chunk"))
+@partial(_xla_options.jit, static_argnames=("problem", "max_iterations", "chunk"))
 def _solve_batch(problem: WindowProblem, xs: WindowState, ds: WindowData, max_iterations: int, tol: Tolerances,
                  chunk: int | None = None):
     return _vmapped(problem, max_iterations, tol, chunk)(xs, ds)
 
 
-@partial(jax.jit, static_argnames=("problem", "max_iterations", "mesh", "axis", "per_device", "chunk"))
+@partial(_xla_options.jit, static_argnames=("problem", "max_iterations", "mesh", "axis", "per_device", "chunk"))
 def _solve_sharded(problem, xs, ds, max_iterations, tol, mesh, axis, per_device, chunk=None):
     # shard_map: every device runs its own loops over its share of the batch, with no
     # cross-device traffic (a plain jit of the vmapped loop would all-reduce the "any

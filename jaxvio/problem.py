@@ -360,9 +360,16 @@ class _PriorTerm:
         if d.prior_gram is None:
             H = J.T @ J
         else:
-            G = _scale_rotation_columns(d.prior_gram, Jr_inv)
-            H = _scale_rotation_columns(G.T, Jr_inv)
-        return H, -J.T @ r, 0.5 * jnp.dot(r, r)
+            H = _scale_rotation_rows(_scale_rotation_columns(d.prior_gram, Jr_inv), Jr_inv)
+        return H, -(r @ J), 0.5 * jnp.dot(r, r)
+
+
+def _scale_rotation_rows(A, Jr_inv):
+    """``Dᵀ A`` for the ``D`` of :func:`_scale_rotation_columns` (no transposes of ``A``)."""
+    F = Jr_inv.shape[0]
+    A = A.reshape(F, FRAME_DIM, A.shape[1])
+    rot = jnp.einsum("fji,fjc->fic", Jr_inv, A[:, 3:6])
+    return A.at[:, 3:6].set(rot).reshape(F * FRAME_DIM, -1)
 
 
 def _scale_rotation_columns(A, Jr_inv):

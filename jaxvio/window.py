@@ -43,6 +43,7 @@ from .problem import (FRAME_DIM, Prior, WindowData, WindowProblem, WindowState, 
 from .solver import Status, Tolerances
 from .triangulation import camera_from_body, triangulate
 from .solver import lm as _lm
+from .solver import xla_options as _xla_options
 from .solver.damping import get as _strategy
 
 
@@ -111,7 +112,7 @@ def window_tolerances(gtol=1e-10, xtol=1e-10, ftol=1e-10, tau=None) -> Tolerance
     return Tolerances(*(jnp.asarray(v, jnp.float64) for v in (gtol, xtol, ftol, 0.0, tau, 1.0, 1e16)))
 
 
-@partial(jax.jit, static_argnames=("problem", "max_iterations"))
+@partial(_xla_options.jit, static_argnames=("problem", "max_iterations"))
 def _solve_window(problem: WindowProblem, x: WindowState, data: WindowData, max_iterations: int, tol: Tolerances):
     return _lm.solve(problem, x, with_prior_gram(data), tol, strategy=_strategy("nielsen"),
                      max_iterations=max_iterations)

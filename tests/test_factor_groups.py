@@ -150,6 +150,32 @@ def test_user_factor_with_autodiff_jacobian_and_a_robust_kernel(window):
     np.testing.assert_allclose(np.asarray(sys_.b), -np.asarray(grad), rtol=0, atol=1e-9 * float(jnp.abs(grad).max()))
 
 
+@pytest.mark.parametrize("bad", [np.nan, np.inf])
+def test_a_non_finite_jacobian_entry_makes_the_linearization_non_finite(window, bad):
+    """The loop tests a Schur system's finiteness from diag(H) and b alone (H is a Gram
+    matrix): a NaN or ∞ in one entry of one factor's Jacobian, with a finite residual and
+    cost, must still be caught, and the solve must stop at x0 as NON_FINITE."""
+    ns = doc_example()
+    x, d, _ = window
+
+    def jacobian(values, measurement, constants):
+        J, = ns["position_jacobian"](values, measurement, constants)
+        return (J.at[1, 4].set(jnp.where(measurement[0][0] > 1e8, bad, J[1, 4])),)  # ∂r_y/∂δθ_y
+
+    fac = dataclasses.replace(ns["POSITION"], jacobian=jacobian)
+    frames = np.array([3, 7])
+    z = np.asarray(x.poses)[frames, :3] + 0.01
+    z[1, 0] = 2e8  # the second factor's Jacobian gets the bad entry
+    g = dataclasses.replace(ns["position_group"](frames, z, sigma=1e9), factor=fac)
+    d2 = dataclasses.replace(d, factors=(g,))
+    sys_, cost = WindowProblem().linearize(x, d2)
+    assert np.isfinite(float(cost)) and not bool(sys_.finite())
+    assert bool(WindowProblem().linearize(x, d)[0].finite())
+    res = solve_window(WindowProblem(), x, d2, max_iterations=5)
+    assert int(res.status) == Status.NON_FINITE and int(res.iterations) == 0
+    np.testing.assert_array_equal(np.asarray(res.x.poses), np.asarray(x.poses))
+
+
 @pytest.mark.parametrize("change, match", [
     (dict(obs=lambda o: (o[0], np.where(np.arange(o[1].size) == 7, 11, o[1]), o[2])),
      r"frame_index\[7\] = 11 is not a frame in \[0, 11\)"),

@@ -37,6 +37,13 @@ def all_finite(tree) -> jnp.ndarray:
     return jnp.all(jnp.array([jnp.all(jnp.isfinite(l)) for l in leaves]))
 
 
+def system_finite(system) -> jnp.ndarray:
+    """Whether a linearization can be used: ``system.finite()`` where the system defines
+    it (a cheaper test, e.g. of a Gram matrix's diagonal), else every leaf is finite."""
+    finite = getattr(system, "finite", None)
+    return finite() if finite is not None else all_finite(system)
+
+
 def tree_select(pred, a, b):
     return jax.tree_util.tree_map(lambda u, v: jnp.where(pred, u, v), a, b)
 

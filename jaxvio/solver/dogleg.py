@@ -25,7 +25,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from .common import Tolerances, after_step_status, all_finite, initial_status, to_result, tree_select
+from .common import Tolerances, after_step_status, all_finite, initial_status, system_finite, to_result, tree_select
 from .result import Result, Status, Trace
 
 
@@ -63,7 +63,7 @@ def solve(problem, x0, data, tol: Tolerances, *, max_iterations: int) -> Result:
     legs = _steps(system)
     g_inf = jnp.max(jnp.abs(system.b))
     state = dict(x=x0, cost=cost, system=system, legs=legs, radius=jnp.asarray(tol.radius0, jnp.float64),
-                 k=jnp.int32(0), status=initial_status(g_inf, cost, tol, all_finite(system)), solves=jnp.int32(1),
+                 k=jnp.int32(0), status=initial_status(g_inf, cost, tol, system_finite(system)), solves=jnp.int32(1),
                  accepted=jnp.int32(0), g_inf=g_inf, trace=Trace.empty(max_iterations))
 
     def body(s):
@@ -82,7 +82,7 @@ def solve(problem, x0, data, tol: Tolerances, *, max_iterations: int) -> Result:
             return ns, Fl, _steps(ns)
 
         new_sys, F_lin, new_legs = jax.lax.cond(want, relin, lambda: (sys, F, s["legs"]))
-        accept = want & all_finite((new_sys, new_legs[0], new_legs[1])) & jnp.isfinite(F_lin)
+        accept = want & system_finite(new_sys) & all_finite(new_legs) & jnp.isfinite(F_lin)
         rho = jnp.where(want & ~accept, -jnp.inf, rho)
         radius = jnp.where(rho > 0.75, jnp.maximum(radius, 3.0 * step), jnp.where(rho < 0.25, 0.5 * radius, radius))
         x = tree_select(accept, x_new, x)

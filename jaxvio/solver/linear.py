@@ -68,7 +68,8 @@ _chol_attempt_mapped = lapack_map(_chol_attempt)
 
 
 def cholesky_solve(A: jnp.ndarray, b: jnp.ndarray, jitter: float = 1e-10):
-    """Solve ``A x = b`` for symmetric ``A`` by Cholesky.
+    """Solve ``A x = b`` for symmetric ``A`` by Cholesky (one triangle of ``A`` is read,
+    so an ``A`` that is symmetric up to rounding needs no symmetrizing first).
 
     If the factorization fails (``A`` not numerically positive definite), it is
     retried once with ``jitter · max(|diag A|, 1)`` added to the diagonal.  Returns

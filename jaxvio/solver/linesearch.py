@@ -23,7 +23,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from .common import Tolerances, after_step_status, all_finite, initial_status, to_result, tree_select
+from .common import Tolerances, after_step_status, initial_status, system_finite, to_result, tree_select
 from .result import Result, Status, Trace
 
 C1 = 1e-4
@@ -36,7 +36,7 @@ def solve(problem, x0, data, tol: Tolerances, *, method: str, max_iterations: in
     system, cost = lin(x0, data)
     g_inf = jnp.max(jnp.abs(system.b))
     state = dict(x=x0, cost=cost, system=system, k=jnp.int32(0),
-                 status=initial_status(g_inf, cost, tol, all_finite(system)),
+                 status=initial_status(g_inf, cost, tol, system_finite(system)),
                  solves=jnp.int32(0), accepted=jnp.int32(0), g_inf=g_inf, trace=Trace.empty(max_iterations))
 
     def direction(sys):
@@ -72,7 +72,7 @@ def solve(problem, x0, data, tol: Tolerances, *, method: str, max_iterations: in
         x_new = problem.retract(x, h)
         want = found & ~small
         new_sys, F_lin = jax.lax.cond(want, lambda: lin(x_new, data), lambda: (sys, F))
-        accept = want & all_finite(new_sys) & jnp.isfinite(F_lin)
+        accept = want & system_finite(new_sys) & jnp.isfinite(F_lin)
         x = tree_select(accept, x_new, x)
         sys = tree_select(accept, new_sys, sys)
         F_next = jnp.where(accept, F_lin, F)

@@ -38,7 +38,7 @@ import jax
 import jax.numpy as jnp
 
 from .batching import batch_cond
-from .common import Tolerances, after_step_status, all_finite, initial_status, to_result, tree_select
+from .common import Tolerances, after_step_status, initial_status, system_finite, to_result, tree_select
 from .damping import Strategy
 from .result import Result, Status, Trace
 
@@ -52,7 +52,7 @@ def _start(problem, x0, system, cost, tol, strategy, max_iterations):
     mu0 = jnp.where(mu0 > 0, mu0, tol.tau)
     return dict(
         x=x0, cost=cost, system=system, mu=mu0, nu=jnp.asarray(2.0), k=jnp.int32(0),
-        status=initial_status(g_inf, cost, tol, all_finite(system)), solves=jnp.int32(0), accepted=jnp.int32(0),
+        status=initial_status(g_inf, cost, tol, system_finite(system)), solves=jnp.int32(0), accepted=jnp.int32(0),
         g_inf=g_inf, trace=Trace.empty(max_iterations),
     )
 
@@ -79,7 +79,7 @@ def _decide(s, t, F_new, relinearize, tol, strategy, max_iterations, alpha=None)
     rho = jnp.where(finite & (pred > 0), (F - F_new) / pred, -jnp.inf)
     want = (rho > strategy.threshold) & ~small
     new_sys, F_lin = relinearize(want)
-    accept = want & all_finite(new_sys) & jnp.isfinite(F_lin)
+    accept = want & system_finite(new_sys) & jnp.isfinite(F_lin)
     rho = jnp.where(want & ~accept, -jnp.inf, rho)
     x = tree_select(accept, t["x_new"], s["x"])
     sys = tree_select(accept, new_sys, sys)

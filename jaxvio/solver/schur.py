@@ -354,15 +354,28 @@ class SchurSystem:
         vp, vl = v[: self.n_p], v[self.n_p :]
         return jnp.concatenate([self.H_pp @ vp + self._matvec_pl(vl), self._rmatvec_pl(vp) + _apply_blocks(self.H_ll, vl)])
 
-    def reduced(self, damping):
-        """``(S, rhs, C⁻¹)``: the Schur complement and its right-hand side, with damping."""
+    def finite(self):
+        """Whether ``H`` and ``b`` are finite, from ``diag(H)`` and ``b`` alone: ``H`` is a
+        Gram matrix (a sum of ``J̃ᵀJ̃`` blocks, and the prior's), so ``|H_ij| ≤ √(H_ii H_jj)``
+        and a NaN or ∞ anywhere in ``J̃`` shows on the diagonal (no pass over ``H_pp`` and
+        the coupling)."""
+        return jnp.all(jnp.isfinite(self.diag())) & jnp.all(jnp.isfinite(self.b))
+
+    def _reduced(self, damping):
         bp, bl = self.b[: self.n_p], self.b[self.n_p :]
         cinv = block_inverse(_add_block_damping(self.H_ll, damping[self.n_p :]))
         S = self.H_pp + jnp.diag(damping[: self.n_p]) - self._gram(cinv)
-        return 0.5 * (S + S.T), bp - self._matvec_pl(_apply_blocks(cinv, bl)), cinv
+        return S, bp - self._matvec_pl(_apply_blocks(cinv, bl)), cinv
+
+    def reduced(self, damping):
+        """``(S, rhs, C⁻¹)``: the Schur complement (symmetrized) and its right-hand side, with damping."""
+        S, rhs, cinv = self._reduced(damping)
+        return 0.5 * (S + S.T), rhs, cinv
 
     def solve(self, damping):
-        S, rhs, cinv = self.reduced(damping)
+        # S is symmetric up to rounding and the Cholesky reads one triangle of it, so
+        # the symmetrizing pass of reduced() is skipped
+        S, rhs, cinv = self._reduced(damping)
         dp, ok = cholesky_solve(S, rhs)
         dl = _apply_blocks(cinv, self.b[self.n_p :] - self._rmatvec_pl(dp))
         dx = jnp.concatenate([dp, dl])

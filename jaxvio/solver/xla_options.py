@@ -1,0 +1,61 @@
+"""XLA compiler options for the compiled solver loops, and a ``jit`` that applies them.
+
+jaxlib 0.10 on CPU hands small matrix products (the one-hot segment sums of the
+assembly, the landmark gram of the Schur complement) to its YNNPACK fusions by default.
+For the window solve these are slower than XLA's own dot kernels, and they compile more
+slowly: with ``xla_cpu_experimental_ynn_fusion_type=""`` (no YNNPACK fusions) the bench
+window solves ~6 % faster and compiles ~1 s faster (``scripts/bench_window.py``,
+in-process comparisons; ``README.md``, Performance).
+
+The option exists only in some jaxlib versions, and an unknown option is an error, so
+:func:`cpu_options` asks this jaxlib once (compiling a one-op program) and returns
+``None`` where the option is not understood.  :func:`jit` is ``jax.jit`` with those
+options, built on first call, so importing jaxvio compiles nothing.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+
+__all__ = ["SOLVER_OPTIONS", "cpu_options", "jit"]
+
+#: The options the solver loops are compiled with, where this jaxlib knows them.
+SOLVER_OPTIONS = {"xla_cpu_experimental_ynn_fusion_type": ""}
+
+
+@functools.cache
+def cpu_options():
+    """:data:`SOLVER_OPTIONS` if this jaxlib accepts them, else ``None`` (no options)."""
+    try:
+        jax.jit(lambda v: v + 1.0, compiler_options=SOLVER_OPTIONS).lower(jnp.zeros(())).compile()
+    except Exception:  # noqa: BLE001 (any rejection means: compile without the options)
+        return None
+    return SOLVER_OPTIONS
+
+
+class jit:
+    """``jax.jit(fun, compiler_options=cpu_options(), **kwargs)``, created on first use.
+
+    Calls and every attribute (``lower``, ``trace``, ``clear_cache`` …) go to the
+    jitted function.
+    """
+
+    def __init__(self, fun, **kwargs):
+        self._fun, self._kwargs, self._jitted = fun, kwargs, None
+        functools.update_wrapper(self, fun)
+
+    def _get(self):
+        if self._jitted is None:
+            self._jitted = jax.jit(self._fun, compiler_options=cpu_options(), **self._kwargs)
+        return self._jitted
+
+    def __call__(self, *args, **kwargs):
+        return self._get()(*args, **kwargs)
+
+    def __getattr__(self, name):
+        if name.startswith("__") or name in ("_fun", "_kwargs", "_jitted"):
+            raise AttributeError(name)
+        return getattr(self._get(), name)

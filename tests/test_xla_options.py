@@ -1,0 +1,39 @@
+"""The solver loops' XLA compiler options: used where this jaxlib knows them, dropped where not."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxvio.solver import xla_options
+
+
+def test_options_are_used_when_known_and_dropped_when_unknown(monkeypatch):
+    opts = xla_options.cpu_options()
+    assert opts is None or opts == xla_options.SOLVER_OPTIONS
+    # an option this jaxlib does not know: compile without options instead of failing
+    monkeypatch.setattr(xla_options, "SOLVER_OPTIONS", {"xla_cpu_no_such_option_for_jaxvio": True})
+    xla_options.cpu_options.cache_clear()
+    try:
+        assert xla_options.cpu_options() is None
+        f = xla_options.jit(lambda a, n: a * n, static_argnames=("n",))
+        np.testing.assert_array_equal(np.asarray(f(jnp.arange(3.0), n=2)), [0.0, 2.0, 4.0])
+        assert f._cache_size() == 1 and f.__name__ == "<lambda>"
+        assert f.lower(jnp.arange(3.0), n=2).compile() is not None
+    finally:
+        monkeypatch.undo()
+        xla_options.cpu_options.cache_clear()
+    assert xla_options.cpu_options() == opts
+
+
+def test_jit_compiles_with_the_options():
+    # a one-hot segment sum of the assembly: jaxlib 0.10 gives it to a YNNPACK fusion by default
+    seg = lambda E, Y: jnp.einsum("nk,wk->nw", E, Y)  # noqa: E731
+    E = (jnp.arange(1311)[None, :] % 11 == jnp.arange(11)[:, None]).astype(float)
+    Y = jnp.cos(jnp.arange(21 * 1311.0)).reshape(21, 1311)
+    f = xla_options.jit(seg)
+    np.testing.assert_allclose(np.asarray(f(E, Y)), np.asarray(E) @ np.asarray(Y).T, rtol=1e-12, atol=1e-12)
+    ours = f.lower(E, Y).compile().as_text()
+    default = jax.jit(seg).lower(E, Y).compile().as_text()
+    if xla_options.cpu_options() is None or "__ynn_fusion" not in default:
+        return  # this jaxlib has no such fusions (or no such option): nothing to turn off
+    assert "__ynn_fusion" not in ours
