@@ -33,6 +33,7 @@ from typing import Callable
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from .. import robust as _robust
 
@@ -221,8 +222,16 @@ def evaluate(group: FactorGroup, x, autodiff: bool = False):
         Js = _autodiff_jacobians(group, x)
     else:
         Js = jax.vmap(lambda v, z: fac.jacobian(v, z, group.constants), out_axes=-1)(vals, group.measurement)
-    f = jnp.where(active, _whiten(group.sqrt_info, r), 0.0)
-    Js = tuple(jnp.where(active, _whiten(group.sqrt_info, J), 0.0) for J in Js)
+    L = jnp.asarray(group.sqrt_info)
+    if L.ndim == 0:
+        f = _whiten(L, r)
+        Js = tuple(_whiten(L, J) for J in Js)
+    else:  # one product L [r | J_1 … J_n] per factor, not one per block
+        widths = [J.shape[1] for J in Js]
+        W = _whiten(L, jnp.concatenate([r[:, None, :]] + list(Js), axis=1))
+        f, Js = W[:, 0, :], tuple(jnp.split(W[:, 1:, :], np.cumsum(widths)[:-1], axis=1))
+    f = jnp.where(active, f, 0.0)
+    Js = tuple(jnp.where(active, J, 0.0) for J in Js)
     return f, Js, active
 
 
