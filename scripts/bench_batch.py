@@ -7,8 +7,10 @@ The window is the bench window of ``scripts/bench_window.py`` (11 keyframes, ~14
 landmarks, ~1300 visual factors, posed with :func:`jaxvio.window_builder.window_from_sequence`), copied B times with fresh pixel noise and perturbed start
 positions (:func:`jaxvio.batch.perturbed_copies`).  For each B: the compile time (once
 per B), the median wall time of a batched solve (exactly ``--iterations`` LM
-iterations: tolerances 0), windows per second, and the ratio to solving the same B
-windows one by one with ``solve_window`` in a Python loop (measured at B = 1, scaled).
+iterations: tolerances 0), windows per second, and the speed-up over solving the same B
+windows one by one with ``solve_window``: each batched solve is paired with 5 lone
+solves timed just before it (B × their median over the batched time; median and range
+over the ``--repeats`` rounds), since the shared machine's speed drifts.
 Prints a Markdown table; ``--plot`` writes windows/s against B.
 """
 
@@ -48,7 +50,7 @@ def main():
     t_one = timed(one, max(a.repeats, 5))
     print(f"device: {jax.devices()[0].device_kind} x {jax.device_count()}; {a.iterations} LM iterations per window; "
           f"one window alone: {1e3 * t_one:.1f} ms\n")
-    print("| B | compile [s] | batched solve [ms] | per window [ms] | windows/s | speed-up vs one by one |")
+    print("| B | compile [s] | batched solve [ms] | per window [ms] | windows/s | speed-up vs one by one, paired (range) |")
     print("|---:|---:|---:|---:|---:|---:|")
     rows = []
     for B in a.batches:
@@ -57,10 +59,18 @@ def main():
         t0 = time.perf_counter()
         jax.block_until_ready(batch.solve_windows(prob, xs, ds, a.iterations, tol, check=False))
         t_first = time.perf_counter() - t0
-        t = timed(lambda: batch.solve_windows(prob, xs, ds, a.iterations, tol, check=False), a.repeats, warm=False)
+        # each batched solve is paired with 5 lone solves timed just before it, so that a
+        # drift of the shared machine's speed cancels in the ratio
+        ts, ratios = [], []
+        for _ in range(a.repeats):
+            lone = timed(one, 5)  # after one untimed call (the first after a batched solve is slower)
+            t_b = timed(lambda: batch.solve_windows(prob, xs, ds, a.iterations, tol, check=False), 1, warm=False)
+            ts.append(t_b)
+            ratios.append(B * lone / t_b)
+        t = float(np.median(ts))
         rows.append((B, B / t))
         print(f"| {B} | {max(t_first - t, 0.0):.1f} | {1e3 * t:.1f} | {1e3 * t / B:.2f} | {B / t:.0f} | "
-              f"{B * t_one / t:.2f}x |", flush=True)
+              f"{np.median(ratios):.2f}x ({min(ratios):.2f}-{max(ratios):.2f}) |", flush=True)
     if a.plot:
         Bs, wps = np.array(rows).T
         path = plotting.line_plot(a.plot, {"jaxvio.batch.solve_windows": (np.log2(Bs), wps),

@@ -37,3 +37,15 @@ def test_jit_compiles_with_the_options():
     if xla_options.cpu_options() is None or "__ynn_fusion" not in default:
         return  # this jaxlib has no such fusions (or no such option): nothing to turn off
     assert "__ynn_fusion" not in ours
+
+
+def test_nested_in_a_users_jit_vmap_and_grad():
+    # compiler options belong to the outermost jit: nested, the function is a plain jit
+    f = xla_options.jit(lambda a, n: jnp.sin(a) * n, static_argnames=("n",))
+    a = jnp.linspace(0.0, 1.0, 5)
+    want = np.sin(np.asarray(a)) * 3.0
+    np.testing.assert_allclose(np.asarray(jax.jit(lambda a: f(a, n=3))(a)), want, rtol=1e-15)
+    np.testing.assert_allclose(np.asarray(jax.vmap(lambda a: f(a, n=3))(a[:, None]))[:, 0], want, rtol=1e-15)
+    np.testing.assert_allclose(float(jax.grad(lambda a: f(a, n=3).sum())(a)[0]), 3.0, rtol=1e-15)
+    # a nested call whose arguments are all concrete (closed over by the outer trace)
+    np.testing.assert_allclose(np.asarray(jax.jit(lambda b: f(a, n=3) + b)(0.0)), want, rtol=1e-15)

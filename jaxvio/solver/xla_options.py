@@ -36,15 +36,21 @@ def cpu_options():
     return SOLVER_OPTIONS
 
 
+def _traced(tree) -> bool:
+    return any(isinstance(a, jax.core.Tracer) for a in jax.tree_util.tree_leaves(tree))
+
+
 class jit:
     """``jax.jit(fun, compiler_options=cpu_options(), **kwargs)``, created on first use.
 
-    Calls and every attribute (``lower``, ``trace``, ``clear_cache`` …) go to the
-    jitted function.
+    Called inside another transformation (a user's ``jax.jit``, ``vmap``, ``grad``), it
+    is a plain ``jax.jit``: compiler options belong to the outermost compiled function
+    only (JAX refuses them on a nested one).  Every attribute (``lower``, ``trace``,
+    ``clear_cache`` …) goes to the jitted function with the options.
     """
 
     def __init__(self, fun, **kwargs):
-        self._fun, self._kwargs, self._jitted = fun, kwargs, None
+        self._fun, self._kwargs, self._jitted, self._nested = fun, kwargs, None, None
         functools.update_wrapper(self, fun)
 
     def _get(self):
@@ -52,10 +58,22 @@ class jit:
             self._jitted = jax.jit(self._fun, compiler_options=cpu_options(), **self._kwargs)
         return self._jitted
 
+    def _plain(self):
+        if self._nested is None:
+            self._nested = jax.jit(self._fun, **self._kwargs)
+        return self._nested
+
     def __call__(self, *args, **kwargs):
-        return self._get()(*args, **kwargs)
+        if _traced((args, kwargs)):
+            return self._plain()(*args, **kwargs)
+        try:
+            return self._get()(*args, **kwargs)
+        except ValueError as e:  # under a trace that passes no traced argument
+            if "compiler_options" not in str(e):
+                raise
+            return self._plain()(*args, **kwargs)
 
     def __getattr__(self, name):
-        if name.startswith("__") or name in ("_fun", "_kwargs", "_jitted"):
+        if name.startswith("__") or name in ("_fun", "_kwargs", "_jitted", "_nested"):
             raise AttributeError(name)
         return getattr(self._get(), name)
