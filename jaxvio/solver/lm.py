@@ -105,7 +105,8 @@ def _decide(s, t, F_new, relinearize, tol, strategy, max_iterations, alpha=None)
 def solve(problem, x0, data, tol: Tolerances, *, strategy: Strategy, max_iterations: int) -> Result:
     if getattr(problem, "linearize_trials", False) and not strategy.quadratic_line_search:
         return _solve_linearizing_trials(problem, x0, data, tol, strategy=strategy, max_iterations=max_iterations)
-    system, cost = problem.linearize(x0, data)
+    linearize = jax.jit(problem.linearize)  # traced once for both calls (see below)
+    system, cost = linearize(x0, data)
     state = _start(problem, x0, system, cost, tol, strategy, max_iterations)
 
     def body(s):
@@ -128,7 +129,7 @@ def solve(problem, x0, data, tol: Tolerances, *, strategy: Strategy, max_iterati
         def relinearize(want):
             # batch_cond, not lax.cond: under vmap a cond on any(want), not a select that
             # re-linearizes every element at every iteration
-            return batch_cond(want, lambda xn, d, s_, F_: problem.linearize(xn, d),
+            return batch_cond(want, lambda xn, d, s_, F_: linearize(xn, d),
                               lambda xn, d, s_, F_: (s_, F_), t["x_new"], data, s["system"], s["cost"])
 
         return _decide(s, t, F_new, relinearize, tol, strategy, max_iterations, alpha)
@@ -141,7 +142,10 @@ def _solve_linearizing_trials(problem, x0, data, tol, *, strategy, max_iteration
     """The same iterations, for a problem that linearizes every trial point: the loop is
     rotated so that its body holds the one linearization of the program (of the pending
     trial point, or of ``x0`` in the first pass), which halves what XLA compiles."""
-    zeros = jax.eval_shape(lambda: problem.linearize(x0, data))
+    # one jitted linearization for both traces below: its jaxpr, traced for the shapes,
+    # is reused in the loop body (the window's linearization takes ~0.6 s to trace)
+    linearize = jax.jit(problem.linearize)
+    zeros = jax.eval_shape(linearize, x0, data)
     system0, cost0 = jax.tree_util.tree_map(lambda a: jnp.zeros(a.shape, a.dtype), zeros)
     state = _start(problem, x0, system0, cost0, tol, strategy, max_iterations)
     n = jax.tree_util.tree_leaves(state["system"].b)[0].shape[0]
@@ -151,7 +155,7 @@ def _solve_linearizing_trials(problem, x0, data, tol, *, strategy, max_iteration
 
     def body(c):
         s, t = c["s"], c["t"]
-        lin, F_lin = problem.linearize(t["x_new"], data)
+        lin, F_lin = linearize(t["x_new"], data)
         begin = _start(problem, t["x_new"], lin, F_lin, tol, strategy, max_iterations)
         step = _decide(s, t, F_lin, lambda want: (lin, F_lin), tol, strategy, max_iterations)
         s = tree_select(c["first"], begin, step)  # both are cheap next to the linearization
