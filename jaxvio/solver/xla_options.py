@@ -2,10 +2,11 @@
 
 jaxlib 0.10 on CPU hands small matrix products (the one-hot segment sums of the
 assembly, the landmark gram of the Schur complement) to its YNNPACK fusions by default.
-For the window solve these are slower than XLA's own dot kernels, and they compile more
-slowly: with ``xla_cpu_experimental_ynn_fusion_type=""`` (no YNNPACK fusions) the bench
-window solves ~6 % faster and compiles ~1 s faster (``scripts/bench_window.py``,
-in-process comparisons; ``README.md``, Performance).
+For the solver loops these are slower than XLA's own dot kernels, and they compile more
+slowly: with ``xla_cpu_experimental_ynn_fusion_type=""`` (no YNNPACK fusions), measured
+in one process against the default, the bench window solves 6 % faster, the
+demo-capacity window 30 % and BAL's problem-16-22106 15 %, and the window solve
+compiled 0.7-1.6 s faster in two comparisons (``README.md``, Performance).
 
 The option exists only in some jaxlib versions, and an unknown option is an error, so
 :func:`cpu_options` asks this jaxlib once (compiling a one-op program) and returns
