@@ -167,16 +167,23 @@ def schur_system(groups, x, layout: Layout, *, dense_terms=(), p_live=None, pair
         ls = [a for a in args if a[1] == "l"]
         if len(ls) > 1:
             raise ValueError(f"factor {g.factor.name}: at most one landmark argument per factor")
-        # gradient, p side: one segment sum per offset and width
-        for idx, _, lo, _, J0 in ps:
-            w = J0.shape[1]
-            b_p = b_p + _place(_segment_sum(-_tdot(J0, rf), idx, R), lo, w, r, 1)
-        # H_pp: the pairs (a ≤ c); a diagonal pair (a, a) lands in block (idx_a, idx_a),
-        # summed by idx_a alone, from the distinct entries of the symmetric J̃_aᵀJ̃_a
+        # p side, per block argument: its gradient −J_aᵀρ'f and the distinct entries of its
+        # diagonal block J̃_aᵀJ̃_a (symmetric), both summed by idx_a; arguments with the same
+        # tangent span (a visual factor's host and target poses, an IMU factor's two
+        # frames) are stacked along the factor axis into one segment sum
+        spans = {}
+        for ia, _, la, Ja, J0 in ps:
+            X = jnp.concatenate([-_tdot(J0, rf), _gram_packed(Ja)], axis=0)
+            spans.setdefault((la, Ja.shape[1]), []).append((ia, X))
+        for (la, wa), items in spans.items():
+            Y = _segment_sum(jnp.concatenate([X for _, X in items], axis=-1),
+                             jnp.concatenate([i for i, _ in items]), R)
+            b_p = b_p + _place(Y[:, :wa], la, wa, r, 1)
+            Yd = _unpack_symmetric(Y[:, wa:], wa)
+            A = A.at[jnp.arange(R), jnp.arange(R)].add(_place(_place(0.5 * Yd, la, wa, r, 1), la, wa, r, 2))
+        # H_pp off the diagonal: the pairs (a < c), at block (idx_a, idx_c)
         for i, (ia, _, la, Ja, _) in enumerate(ps):
             wa = Ja.shape[1]
-            Y = _unpack_symmetric(_segment_sum(_gram_packed(Ja), ia, R), wa)
-            A = A.at[jnp.arange(R), jnp.arange(R)].add(_place(_place(0.5 * Y, la, wa, r, 1), la, wa, r, 2))
             for ic, _, lc, Jc, _ in ps[i + 1:]:
                 wc = Jc.shape[1]
                 Y = _segment_sum(_outer(Ja, Jc), ia * R + ic, R * R).reshape(R, R, wa, wc)
