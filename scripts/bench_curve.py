@@ -13,15 +13,18 @@ from __future__ import annotations
 import argparse
 import time
 
+import jax
 import numpy as np
 from scipy.optimize import least_squares as scipy_ls
 
 import jaxvio  # noqa: F401
 from jaxvio.curve_fit import TOL, VARIANTS
 from jaxvio.factors import curve
-from jaxvio.solver import Tolerances, least_squares
-from jaxvio.solver.api import _run_jit
+from jaxvio.solver import Tolerances, least_squares, run
 from jaxvio.solver.problem import make_problem
+
+# the solver core compiled as a user would, without least_squares' Python-side validation
+run_jit = jax.jit(run, static_argnames=("problem", "method", "strategy", "max_iterations"))
 
 
 def main():
@@ -68,7 +71,7 @@ def main():
         core = []
         for x, y in datasets[1:]:
             t0 = time.perf_counter()
-            _run_jit(prob, np.zeros(3), ((x, y), None), tol, method=method, strategy=strategy or "nielsen",
+            run_jit(prob, np.zeros(3), ((x, y), None), tol, method=method, strategy=strategy or "nielsen",
                      max_iterations=TOL["max_iterations"]).cost.block_until_ready()
             core.append(time.perf_counter() - t0)
         name = method if strategy is None else f"lm/{strategy}"
