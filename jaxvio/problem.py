@@ -353,32 +353,35 @@ class _PriorTerm:
         ``JᵀJ = Dᵀ(J₀ᵀJ₀)D`` rescales the rotation rows and columns of the gram, when given.
         """
         d, prob = self.data, self.problem
-        F = x.poses.shape[0]
         r = prob.prior_residual(x, d)
         Jr_inv = prob.prior_rotation_blocks(x, d)  # (F, 3, 3)
-        J = _scale_rotation_columns(d.prior.J, Jr_inv)
         if d.prior_gram is None:
+            J = _scale_rotation_columns(d.prior.J, Jr_inv)
             H = J.T @ J
         else:
             H = _scale_rotation_rows(_scale_rotation_columns(d.prior_gram, Jr_inv), Jr_inv)
-        return H, -(r @ J), 0.5 * jnp.dot(r, r)
+        g = _scale_rotation_columns((r @ d.prior.J)[None], Jr_inv)[0]  # (J₀ᵀr)ᵀ D: a vector, not J₀ D
+        return H, -g, 0.5 * jnp.dot(r, r)
 
 
 def _scale_rotation_rows(A, Jr_inv):
-    """``Dᵀ A`` for the ``D`` of :func:`_scale_rotation_columns` (no transposes of ``A``)."""
+    """``Dᵀ A`` for the ``D`` of :func:`_scale_rotation_columns`: rows 3-5 of each frame
+    block become ``Jr_inv[k]ᵀ A[3:6]``.  Written elementwise (three products per entry)
+    into a new array: one pass, where an ``.at[].set`` on the loop-invariant gram costs
+    XLA a copy of it first."""
     F = Jr_inv.shape[0]
     A = A.reshape(F, FRAME_DIM, A.shape[1])
-    rot = jnp.einsum("fji,fjc->fic", Jr_inv, A[:, 3:6])
-    return A.at[:, 3:6].set(rot).reshape(F * FRAME_DIM, -1)
+    rot = [sum(Jr_inv[:, j, i, None] * A[:, 3 + j] for j in range(3)) for i in range(3)]
+    return jnp.concatenate([A[:, :3], jnp.stack(rot, axis=1), A[:, 6:]], axis=1).reshape(F * FRAME_DIM, -1)
 
 
 def _scale_rotation_columns(A, Jr_inv):
     """``A D`` for ``D = blockdiag(I₃, Jr_inv[k], I₉)`` over the frames: columns 3-5 of each
-    15-column frame block right-multiplied by ``Jr_inv[k]``."""
+    15-column frame block right-multiplied by ``Jr_inv[k]`` (elementwise, as above)."""
     F = Jr_inv.shape[0]
     A = A.reshape(A.shape[0], F, FRAME_DIM)
-    rot = jnp.einsum("rfi,fij->rfj", A[:, :, 3:6], Jr_inv)
-    return A.at[:, :, 3:6].set(rot).reshape(A.shape[0], F * FRAME_DIM)
+    rot = [sum(A[:, :, 3 + j] * Jr_inv[None, :, j, i] for j in range(3)) for i in range(3)]
+    return jnp.concatenate([A[:, :, :3], jnp.stack(rot, axis=2), A[:, :, 6:]], axis=2).reshape(A.shape[0], -1)
 
 
 @dataclasses.dataclass(frozen=True)

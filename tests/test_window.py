@@ -45,10 +45,18 @@ def stacked_residual(prob, x, d):
     return f
 
 
-def test_assembly_equals_autodiff_normal_equations(full_window):
+@pytest.mark.parametrize("offset", [0.0, 0.05], ids=["at_estimate", "frames_moved"])
+def test_assembly_equals_autodiff_normal_equations(full_window, offset):
+    """H and b of the assembly against jax.jacfwd of the stacked residuals, at the estimate
+    and with every frame moved (rotations ~0.05 rad off the prior's linearization point,
+    so its J_r⁻¹ blocks are far from identity)."""
     est = full_window
     x, d = est.state(), est.window_data()
     prob = WindowProblem(kernel=robust.L2())
+    if offset:
+        dx = np.zeros(FRAME_DIM * est.F + est.M)
+        dx[: FRAME_DIM * est.F] = offset * np.random.default_rng(1).normal(size=FRAME_DIM * est.F)
+        x = prob.retract(x, jnp.asarray(dx))
     n = FRAME_DIM * est.F + est.M
     f = stacked_residual(prob, x, d)
     J = jax.jacfwd(f)(jnp.zeros(n))
