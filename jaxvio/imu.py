@@ -746,17 +746,24 @@ def _pad_samples(t, acc, gyr):
     with the last interval and repeats the last sample; its steps are masked out in
     :func:`_preintegrate_core`, so the result equals the unpadded one exactly."""
     extra = _bucket(t.shape[0]) - t.shape[0]
-    return (t, acc, gyr) if extra == 0 else _padded(t, acc, gyr, extra)
+    if extra == 0:
+        return t, acc, gyr
+    if all(isinstance(a, np.ndarray) for a in (t, acc, gyr)):
+        return _pad(np, t, acc, gyr, extra)  # numpy input: no dispatch
+    return _padded(t, acc, gyr, extra)
 
 
-@partial(jax.jit, static_argnums=3)
-def _padded(t, acc, gyr, extra):
-    """:func:`_pad_samples`' padding as one compiled call (a few small ops, once per frame)."""
+def _pad(xp, t, acc, gyr, extra):
+    """:func:`_pad_samples`' padding with the array module ``xp`` (numpy or ``jnp``)."""
     step = t[-1] - t[-2]
-    t = jnp.concatenate([t, t[-1] + step * jnp.arange(1, extra + 1, dtype=t.dtype)])
-    acc = jnp.concatenate([acc, jnp.repeat(acc[-1:], extra, axis=0)])
-    gyr = jnp.concatenate([gyr, jnp.repeat(gyr[-1:], extra, axis=0)])
+    t = xp.concatenate([t, t[-1] + step * xp.arange(1, extra + 1, dtype=t.dtype)])
+    acc = xp.concatenate([acc, xp.repeat(acc[-1:], extra, axis=0)])
+    gyr = xp.concatenate([gyr, xp.repeat(gyr[-1:], extra, axis=0)])
     return t, acc, gyr
+
+
+#: :func:`_pad` of JAX arrays as one compiled call (a few small ops).
+_padded = jax.jit(partial(_pad, jnp), static_argnums=3)
 
 
 # --------------------------------------------------------------------------------------
@@ -1086,11 +1093,13 @@ def _validate_samples(t, acc, gyr):
             bad = ~np.isfinite(xc).all(axis=1)
             if bad.any():
                 raise ValueError(f"{name} has non-finite samples (first at row {int(np.argmax(bad))})")
-    return (
-        jnp.asarray(t, dtype=jnp.float64),
-        jnp.asarray(acc, dtype=jnp.float64),
-        jnp.asarray(gyr, dtype=jnp.float64),
-    )
+    return tuple(_as_float64(a) for a in (t, acc, gyr))
+
+
+def _as_float64(a):
+    """A float64 copy: numpy for a concrete value (no device round trip per call; jit takes
+    numpy arrays), ``jnp`` for a tracer."""
+    return jnp.asarray(a, dtype=jnp.float64) if isinstance(a, jax.core.Tracer) else np.array(a, dtype=np.float64)
 
 
 def _validate_bias(name, b):
@@ -1101,7 +1110,7 @@ def _validate_bias(name, b):
         raise ValueError(f"{name} must hold real numbers (float64 preferred), got dtype {bc.dtype}")
     if bc is not None and not np.isfinite(bc).all():
         raise ValueError(f"{name} must be finite, got {bc}")
-    return jnp.asarray(b, dtype=jnp.float64)
+    return _as_float64(b)
 
 
 def _check_gaps(t, max_gap, on_gap):

@@ -10,7 +10,7 @@ Per camera frame (``SlidingWindowEstimator.add_frame``):
 3. solve the window (prior + IMU + visual, one jitted LM run, fixed capacity);
 4. when the window is full, marginalize the oldest frame: its IMU factor and the
    visual factors of the landmarks it hosts are folded, with the old prior, into a
-   new prior by the Schur complement (:func:`marginalize_oldest`); the landmarks it
+   new prior by the Schur complement (:mod:`jaxvio.marginalization`); the landmarks it
    hosted are handed to the next frame that sees them, their depth transferred
    (as VINS-Mono does); the arrays shift by one slot.
 
@@ -34,6 +34,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import imu as _imu
+from . import marginalization as _marginalization
 from . import observability as _observability
 from . import pose as _pose
 from . import robust as _robust
@@ -144,77 +145,7 @@ def solve_failed(res) -> bool:
     return not all(np.all(np.isfinite(np.asarray(a))) for a in jax.tree_util.tree_leaves(res.x))
 
 
-def _sqrt_form(H, b, eps):
-    """``J₀, r₀`` with ``J₀ᵀJ₀ = H`` and ``J₀ᵀ r₀ = −b`` (eigen-decomposition, as VINS-Mono)."""
-    H = 0.5 * (H + H.T)
-    e, V = jnp.linalg.eigh(H)
-    keep = e > eps * jnp.maximum(1.0, jnp.max(e))
-    s = jnp.where(keep, jnp.sqrt(jnp.where(keep, e, 1.0)), 0.0)
-    s_inv = jnp.where(keep, 1.0 / jnp.where(keep, s, 1.0), 0.0)
-    return s[:, None] * V.T, -s_inv * (V.T @ b)
-
-
-def _pinv_psd(A, eps):
-    A = 0.5 * (A + A.T)
-    e, V = jnp.linalg.eigh(A)
-    keep = e > eps * jnp.maximum(1.0, jnp.max(e))
-    return (V * jnp.where(keep, 1.0 / jnp.where(keep, e, 1.0), 0.0)) @ V.T
-
-
-@partial(jax.jit, static_argnames=("problem",))
-def marginalize_oldest(problem: WindowProblem, x: WindowState, data: WindowData, eps: float = 1e-8) -> Prior:
-    """Fold frame 0, its IMU factor and the visual factors of the landmarks it hosts
-    (and the old prior) into a prior on frames 1…F−1, shifted to slots 0…F−2.
-
-    ``H`` and ``b`` of those factors are formed at the current estimate; the landmarks
-    are eliminated first (Schur complement on their 1×1 blocks), then frame 0
-    (``H* = H_rr − H_r0 H_00⁺ H_0r``, ``b* = b_r − H_r0 H_00⁺ b_0``); the result is
-    stored as ``J₀, r₀`` (:func:`_sqrt_form`).
-
-    As in VINS-Mono, a landmark hosted in frame 0 that later frames still see is
-    marginalized too (all its factors) and then re-hosted with a fresh inverse depth,
-    so its later observations enter the prior again at the next slide.  That counts
-    visual information more than once, but it is what carries the map from window to
-    window: leaving the still-tracked landmarks out of the prior (only IMU in it) gave
-    an ATE of 5.5 m instead of 0.03-0.06 m on the standard sequence.
-    """
-    F = x.poses.shape[0]
-    involved = data.host == 0
-    sub = dataclasses.replace(
-        data,
-        imu_mask=data.imu_mask & (jnp.arange(F - 1) == 0),
-        obs_mask=data.obs_mask & involved[data.obs_landmark],
-        lm_mask=data.lm_mask & involved,
-    )
-    sys, _ = problem.linearize(x, sub)
-    S, g, _ = sys.reduced(jnp.zeros(sys.b.shape[0]))
-    # empty slots carry an identity block in `linearize` (to keep the solve regular);
-    # it is no information and must not enter the prior
-    live = jnp.repeat(data.frame_mask, FRAME_DIM)
-    S = jnp.where(live[:, None] & live[None, :], S, 0.0)
-    g = jnp.where(live, g, 0.0)
-    m = FRAME_DIM
-    Amm_inv = _pinv_psd(S[:m, :m], eps)
-    H = S[m:, m:] - S[m:, :m] @ Amm_inv @ S[:m, m:]
-    b = g[m:] - S[m:, :m] @ (Amm_inv @ g[:m])
-    n = FRAME_DIM * F
-    Hp = jnp.zeros((n, n)).at[: n - m, : n - m].set(H)
-    bp = jnp.zeros(n).at[: n - m].set(b)
-    J0, r0 = _sqrt_form(Hp, bp, eps)
-    poses_lin = jnp.concatenate([x.poses[1:], _pose.identity()[None]], axis=0)
-    sb_lin = jnp.concatenate([x.speed_bias[1:], jnp.zeros((1, 9))], axis=0)
-    return Prior(J0, r0, poses_lin, sb_lin)
-
-
 _sqrt_information = jax.jit(_imu.sqrt_information)
-
-
-@partial(jax.jit, static_argnames=("problem",))
-def _prior_normal_equations(problem: WindowProblem, x: WindowState, data: WindowData):
-    """``H = JᵀJ``, ``b = −Jᵀr`` of the prior alone, over the frame tangents."""
-    J = problem.prior_jacobian(x, data)
-    r = problem.prior_residual(x, data)
-    return J.T @ J, -J.T @ r
 
 
 @partial(jax.jit, static_argnames=("problem",))
@@ -318,8 +249,10 @@ class SlidingWindowEstimator:
         self.n_observations_truncated = 0  # observations beyond the capacity K, left out of a solve
         self._entries = (np.zeros(0, np.int64), np.zeros(0, np.int64))  # (slot, frame) of the last window's entries
         self._truncated = 0  # observations the last window_data() left out (over K)
-        self._dummy_pre = _imu.preintegrate(np.array([0.0, 0.005]), np.tile([0.0, 0.0, 9.81], (2, 1)),
-                                            np.zeros((2, 3)), np.zeros(3), np.zeros(3), noise, keep_samples=False)
+        self._tol = window_tolerances(tau=config.tau)
+        self._dummy_pre = jax.tree_util.tree_map(np.asarray, _imu.preintegrate(
+            np.array([0.0, 0.005]), np.tile([0.0, 0.0, 9.81], (2, 1)), np.zeros((2, 3)), np.zeros(3), np.zeros(3),
+            noise, keep_samples=False))
 
     # ---- setup -----------------------------------------------------------------------
     def initialize(self, t0, pose0, speed_bias0):
@@ -427,23 +360,11 @@ class SlidingWindowEstimator:
         is marginalized out (Schur complement of the prior alone), and slot F−1 moves
         into its place.
         """
-        F, m = self.F, FRAME_DIM
+        F = self.F
         c = F - 2
-        # prior: H, b at the current estimate, marginalize frame c, shift F−1 → F−2
-        H, b = (np.asarray(a) for a in _prior_normal_equations(self.problem, self.state(), self.window_data()))
-        keep = np.r_[0: m * c, m * (c + 1): m * F]
-        marg = np.r_[m * c: m * (c + 1)]
-        Hmm_inv = np.asarray(_pinv_psd(jnp.asarray(H[np.ix_(marg, marg)]), self.cfg.marginalization_eps))
-        Hk = H[np.ix_(keep, keep)] - H[np.ix_(keep, marg)] @ Hmm_inv @ H[np.ix_(marg, keep)]
-        bk = b[keep] - H[np.ix_(keep, marg)] @ Hmm_inv @ b[marg]
-        n = m * F
-        Hp, bp = np.zeros((n, n)), np.zeros(n)
-        Hp[: n - m, : n - m], bp[: n - m] = Hk, bk
-        J0, r0 = _sqrt_form(jnp.asarray(Hp), jnp.asarray(bp), self.cfg.marginalization_eps)
-        order = list(range(c)) + [F - 1]
-        self.prior = Prior(np.asarray(J0), np.asarray(r0),
-                           np.concatenate([self.poses[order], np.asarray(_pose.identity())[None]]),
-                           np.concatenate([self.sbs[order], np.zeros((1, 9))]))
+        # prior: its information on frame c marginalized at the current estimate, F−1 → F−2
+        self.prior = jax.tree_util.tree_map(np.asarray, _marginalization.marginalize_frame(
+            self.problem, self.state(), self.window_data(), c, self.cfg.marginalization_eps, factors=False))
         # IMU: join the segments c−1 → c and c → F−1 (the shared sample once)
         t1, a1, g1 = self.segments[c - 1]
         t2, a2, g2 = self.segments[c]
@@ -453,11 +374,11 @@ class SlidingWindowEstimator:
         self.pres[c], self.sqrt_infos[c] = None, None
         # landmarks hosted in the dropped frame move to the newest one, if it sees them
         T_wc = self._camera_poses()
-        for s in np.flatnonzero((self.lm_id >= 0) & (self.host == c)):
-            if self.obs_mask[s, F - 1]:
-                self._rehost(s, c, F - 1, T_wc)
-            else:
-                self._free(s)
+        hosted = np.flatnonzero((self.lm_id >= 0) & (self.host == c))
+        seen = self.obs_mask[hosted, F - 1]
+        self._rehost(hosted[seen], c, np.full(int(seen.sum()), F - 1), T_wc)
+        for s in hosted[~seen]:
+            self._free(s)
         # slot F−1 → F−2
         self.poses[c], self.sbs[c], self.times[c] = self.poses[F - 1], self.sbs[F - 1], self.times[F - 1]
         self.poses[F - 1], self.sbs[F - 1], self.times[F - 1] = np.asarray(_pose.identity()), 0.0, np.nan
@@ -535,7 +456,8 @@ class SlidingWindowEstimator:
                 self._set_pre(k, _imu.preintegrate(t, acc, gyr, self.sbs[k, 3:6], self.sbs[k, 6:9], self.noise))
 
     def _set_pre(self, k, pre):
-        self.pres[k] = dataclasses.replace(pre, samples=None)
+        # kept as numpy, so that window_data stacks them without a device transfer per leaf
+        self.pres[k] = jax.tree_util.tree_map(np.asarray, dataclasses.replace(pre, samples=None))
         self.sqrt_infos[k] = np.asarray(_sqrt_information(pre.covariance))
 
     def _observation_entries(self):
@@ -551,30 +473,31 @@ class SlidingWindowEstimator:
     def window_data(self) -> WindowData:
         F, K = self.F, self.K
         pres = [p if p is not None else self._dummy_pre for p in self.pres]
-        stacked = jax.tree_util.tree_map(lambda *a: np.stack([np.asarray(v) for v in a]), *pres)
+        stacked = jax.tree_util.tree_map(lambda *a: np.stack(a), *pres)
         L = np.stack([L if L is not None else np.eye(FRAME_DIM) for L in self.sqrt_infos])
         m, f = self._observation_entries()
         self._entries = (m, f)
         n = m.size
         o_lm, o_fr, o_uv, o_mask = np.zeros(K, np.int32), np.zeros(K, np.int32), np.zeros((K, 2)), np.zeros(K, bool)
         o_lm[:n], o_fr[:n], o_uv[:n], o_mask[:n] = m, f, self.obs_uv[m, f], True
+        # numpy copies (the estimator changes its own arrays in place); jit moves them to the device
         return WindowData(
-            frame_mask=jnp.asarray(np.arange(F) < self.n),
+            frame_mask=np.arange(F) < self.n,
             imu_pre=stacked,
             imu_sqrt_info=L,
-            imu_mask=jnp.asarray(np.arange(F - 1) < self.n - 1),
-            host=jnp.asarray(self.host),
-            uv_host=jnp.asarray(self.obs_uv[np.arange(self.M), self.host]),
-            lm_mask=jnp.asarray(self.lm_active),
-            obs_landmark=jnp.asarray(o_lm),
-            obs_frame=jnp.asarray(o_fr),
-            obs_uv=jnp.asarray(o_uv),
-            obs_mask=jnp.asarray(o_mask),
-            T_bc=jnp.asarray(self.T_bc),
-            gravity=jnp.asarray(self.gravity),
-            vis_sqrt_info=jnp.asarray(self.cfg.vis_sqrt_info),
-            prior=Prior(*(jnp.asarray(a) for a in (self.prior.J, self.prior.r, self.prior.poses_lin,
-                                                   self.prior.speed_bias_lin))),
+            imu_mask=np.arange(F - 1) < self.n - 1,
+            host=self.host.copy(),
+            uv_host=self.obs_uv[np.arange(self.M), self.host],
+            lm_mask=self.lm_active.copy(),
+            obs_landmark=o_lm,
+            obs_frame=o_fr,
+            obs_uv=o_uv,
+            obs_mask=o_mask,
+            T_bc=np.array(self.T_bc, np.float64),
+            gravity=np.array(self.gravity, np.float64),
+            vis_sqrt_info=np.float64(self.cfg.vis_sqrt_info),
+            prior=Prior(*(np.array(a, np.float64) for a in (self.prior.J, self.prior.r, self.prior.poses_lin,
+                                                           self.prior.speed_bias_lin))),
         )
 
     def state(self) -> WindowState:
@@ -612,7 +535,7 @@ class SlidingWindowEstimator:
         x0 = self.state()
         t0 = time.perf_counter()
         res = jax.block_until_ready(solve_window(self.problem, x0, data, max_iterations=self.cfg.max_iterations,
-                                                 tol=window_tolerances(tau=self.cfg.tau)))
+                                                 tol=self._tol))
         self.solve_times.append(time.perf_counter() - t0)
         status = int(res.status)
         self.solve_status.append(status)
@@ -650,18 +573,27 @@ class SlidingWindowEstimator:
         for s in np.flatnonzero(bad):
             self._free(s)
 
-    def _rehost(self, s, old, new, T_wc):
-        """Hand landmark ``s`` from host slot ``old`` to ``new``, transferring its depth
-        (VINS-Mono's depth shift); frees it if the transferred depth is implausible."""
-        if self.lm_active[s]:
+    def _rehost(self, slots, old, new, T_wc):
+        """Hand landmarks ``slots`` from host slot ``old`` to the slots ``new`` (one each),
+        transferring their depths (VINS-Mono's depth shift); frees those whose transferred
+        depth is implausible.  Vectorized over the landmarks."""
+        slots, new = np.asarray(slots, np.int64), np.asarray(new, np.int64)
+        act = self.lm_active[slots]
+        if act.any():
+            s, n = slots[act], new[act]
             R0, p0 = T_wc[old]
-            R1, p1 = T_wc[new]
-            Xc = R1.T @ (R0 @ (np.append(self.obs_uv[s, old], 1.0) / self.inv_depth[s]) + p0 - p1)
-            if not (self.cfg.min_depth < Xc[2] < self.cfg.max_depth):
-                self._free(s)
-                return
-            self.inv_depth[s] = 1.0 / Xc[2]
-        self.host[s] = new
+            R1 = np.stack([T_wc[j][0] for j in range(self.F)])[n]
+            p1 = np.stack([T_wc[j][1] for j in range(self.F)])[n]
+            f_c0 = np.concatenate([self.obs_uv[s, old], np.ones((s.size, 1))], axis=1) / self.inv_depth[s, None]
+            Xc = np.einsum("kji,kj->ki", R1, f_c0 @ R0.T + p0 - p1)  # R1ᵀ (R0 f + p0 − p1)
+            ok = (self.cfg.min_depth < Xc[:, 2]) & (Xc[:, 2] < self.cfg.max_depth)
+            self.inv_depth[s[ok]] = 1.0 / Xc[ok, 2]
+            for k in s[~ok]:
+                self._free(k)
+            keep = np.ones(slots.size, bool)
+            keep[np.flatnonzero(act)[~ok]] = False
+            slots, new = slots[keep], new[keep]
+        self.host[slots] = new
 
     def _free(self, s):
         self.slot_of.pop(int(self.lm_id[s]), None)
@@ -670,18 +602,17 @@ class SlidingWindowEstimator:
 
     def _marginalize_and_slide(self):
         data = self.window_data()
-        self.prior = marginalize_oldest(self.problem, self.state(), data, self.cfg.marginalization_eps)
-        self.prior = Prior(*(np.asarray(a) for a in (self.prior.J, self.prior.r, self.prior.poses_lin,
-                                                     self.prior.speed_bias_lin)))
+        self.prior = jax.tree_util.tree_map(np.asarray, _marginalization.marginalize_oldest(
+            self.problem, self.state(), data, self.cfg.marginalization_eps))
         self.final.append(FrameEstimate(float(self.times[0]), self.poses[0].copy(), self.sbs[0].copy()))
         # re-host landmarks hosted in slot 0 to the next frame that sees them
         T_wc = self._camera_poses()
-        for s in np.flatnonzero((self.lm_id >= 0) & (self.host == 0)):
-            later = np.flatnonzero(self.obs_mask[s, 1: self.n]) + 1
-            if later.size:
-                self._rehost(s, 0, int(later[0]), T_wc)
-            else:
-                self._free(s)
+        hosted = np.flatnonzero((self.lm_id >= 0) & (self.host == 0))
+        later = self.obs_mask[hosted, 1: self.n]
+        seen = later.any(axis=1)
+        self._rehost(hosted[seen], 0, np.argmax(later[seen], axis=1) + 1, T_wc)
+        for s in hosted[~seen]:
+            self._free(s)
         # slide every per-frame array by one slot
         self.poses = np.concatenate([self.poses[1:], np.asarray(_pose.identity())[None]])
         self.sbs = np.concatenate([self.sbs[1:], np.zeros((1, 9))])

@@ -6,8 +6,8 @@ iterations), so that 3000 frames fit the CI budget.  After a warm-up (the first
 minute: every jitted kernel compiled, the window full, the landmark slots in use)
 the test checks, to the end:
 
-* no jitted kernel compiles again: the window solve, the marginalization, the
-  preintegration (one program per segment-length bucket), the frame drop;
+* no jitted kernel compiles again: the window solve, the marginalization (both kinds), the
+  preintegration (one program per segment-length bucket);
 * internal buffers keep their size: per-slot arrays, IMU segments, the landmark map
   (``slot_of`` at most ``max_landmarks``), the prior; JAX holds no more live arrays;
 * memory: Python allocations (``tracemalloc``) grow by less than 2 kB per frame —
@@ -32,6 +32,7 @@ import pytest
 
 from jaxvio import eval as _eval
 from jaxvio import imu as _imu
+from jaxvio import marginalization
 from jaxvio import sim
 from jaxvio import window as _window
 from jaxvio.window import SlidingWindowEstimator, WindowConfig
@@ -51,8 +52,8 @@ def _rss_bytes():
 
 
 def _compiled():
-    kernels = dict(solve=_window._solve_window, marginalize=_window.marginalize_oldest,
-                   prior=_window._prior_normal_equations, errors=_window._visual_errors,
+    kernels = dict(solve=_window._solve_window, marginalize=marginalization.marginalize_frame,
+                   errors=_window._visual_errors,
                    preintegrate=_imu._preintegrate_core)
     return {k: f._cache_size() for k, f in kernels.items()}
 

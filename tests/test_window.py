@@ -10,7 +10,8 @@ import pytest
 from jaxvio import robust, sim
 from jaxvio.problem import FRAME_DIM, Prior, WindowProblem, with_prior_gram
 from jaxvio.solver import Status
-from jaxvio.window import (SlidingWindowEstimator, WindowConfig, _solve_window, marginalize_oldest, solve_window,
+from jaxvio.marginalization import marginalize_frame, marginalize_oldest
+from jaxvio.window import (SlidingWindowEstimator, WindowConfig, _solve_window, solve_window,
                            window_tolerances)
 
 CFG = WindowConfig(window_size=6, max_landmarks=60, max_iterations=8)
@@ -231,6 +232,39 @@ def test_marginalization_prior_is_the_schur_complement(seq):
     assert np.all(J0[:, n:] == 0)
     empty_after = slice(FRAME_DIM * (est.n - 1), n)
     assert np.abs(J0[:, empty_after]).max() < 1e-9 * np.abs(J0).max()
+
+
+def test_margin_second_new_prior_is_the_schur_complement_of_the_prior(full_window):
+    """MARGIN_SECOND_NEW folds only the prior's information on frame F−2 into the new
+    prior.  Oracle: jax.jacfwd of the prior residual at the estimate (not the analytic
+    prior Jacobian), H = JᵀJ, b = −Jᵀr, frame F−2 eliminated with numpy's pinv, the other
+    frames moved down one slot."""
+    est = full_window
+    x, d = est.state(), est.window_data()
+    prob, F, m = est.problem, est.F, FRAME_DIM
+    c = F - 2
+    assert est.n == F - 1 and np.abs(np.asarray(d.prior.J)).max() > 0  # slot c is the newest live frame
+    n_p = m * F
+    J = np.asarray(jax.jacfwd(lambda e: prob.prior_residual(prob.retract(x, jnp.concatenate([e, jnp.zeros(est.M)])),
+                                                            d))(jnp.zeros(n_p)))
+    r = np.asarray(prob.prior_residual(x, d))
+    live = np.repeat(np.arange(F) < est.n, m)
+    H, b = J.T @ J, -J.T @ r
+    H[~live], H[:, ~live], b[~live] = 0.0, 0.0, 0.0
+    marg = np.zeros(n_p, bool)
+    marg[m * c: m * (c + 1)] = True
+    Hi = np.linalg.pinv(H[np.ix_(marg, marg)], rcond=1e-12)
+    Hk = H[np.ix_(~marg, ~marg)] - H[np.ix_(~marg, marg)] @ Hi @ H[np.ix_(marg, ~marg)]
+    bk = b[~marg] - H[np.ix_(~marg, marg)] @ Hi @ b[marg]
+    prior = marginalize_frame(prob, x, d, c, est.cfg.marginalization_eps, factors=False)
+    J0, r0 = np.asarray(prior.J), np.asarray(prior.r)
+    k = n_p - m
+    np.testing.assert_allclose((J0.T @ J0)[:k, :k], Hk, atol=1e-7 * np.abs(Hk).max())
+    np.testing.assert_allclose(-(J0.T @ r0)[:k], bk, atol=1e-7 * np.abs(bk).max() + 1e-9)
+    assert np.all(J0[:, k:] == 0)
+    keep = [j for j in range(F) if j != c]
+    np.testing.assert_array_equal(np.asarray(prior.poses_lin)[: F - 1], np.asarray(x.poses)[keep])
+    np.testing.assert_array_equal(np.asarray(prior.speed_bias_lin)[: F - 1], np.asarray(x.speed_bias)[keep])
 
 
 def test_one_compilation_over_a_moving_window(seq):
