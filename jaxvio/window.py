@@ -92,6 +92,13 @@ class WindowConfig:
     # VINS-Mono's MIN_PARALLAX (10 px / f): below it the second-newest frame is dropped
     # (MARGIN_SECOND_NEW) instead of the oldest marginalized; None: every frame is a keyframe
     keyframe_parallax: float | None = 10.0 / 460.0
+    # longest IMU factor [s]: when dropping the second-newest frame would join its IMU
+    # intervals beyond this, the IMU factor between the third-newest and the newest frame
+    # is left out instead (VINS-Mono skips factors over 10 s).  Standing still, every new
+    # frame is dropped and the joined interval would otherwise grow without end (and the
+    # cost and compiled size of its preintegration, redone at each drop, with it); the
+    # frames with parallax stay in the window and keep the landmarks' depths.  None: no bound
+    max_imu_span: float | None = 10.0
 
     @property
     def frames(self) -> int:
@@ -178,7 +185,7 @@ def _check_config(c: WindowConfig) -> None:
         v = getattr(c, name)
         if not (isinstance(v, (int, float, np.floating)) and np.isfinite(v) and v > 0):
             raise ValueError(f"WindowConfig.{name} must be a finite positive number, got {v!r}")
-    for name in ("prior_tilt_sigma", "prior_velocity_sigma", "keyframe_parallax", "outlier_chi2"):
+    for name in ("prior_tilt_sigma", "prior_velocity_sigma", "keyframe_parallax", "outlier_chi2", "max_imu_span"):
         v = getattr(c, name)
         if v is not None and not (isinstance(v, (int, float, np.floating)) and np.isfinite(v) and v > 0):
             raise ValueError(f"WindowConfig.{name} must be None or a finite positive number, got {v!r}")
@@ -365,13 +372,18 @@ class SlidingWindowEstimator:
         # prior: its information on frame c marginalized at the current estimate, F−1 → F−2
         self.prior = jax.tree_util.tree_map(np.asarray, _marginalization.marginalize_frame(
             self.problem, self.state(), self.window_data(), c, self.cfg.marginalization_eps, factors=False))
-        # IMU: join the segments c−1 → c and c → F−1 (the shared sample once)
-        t1, a1, g1 = self.segments[c - 1]
-        t2, a2, g2 = self.segments[c]
-        seg = (np.concatenate([t1, t2[1:]]), np.concatenate([a1, a2[1:]]), np.concatenate([g1, g2[1:]]))
-        self.segments[c - 1], self.segments[c] = seg, None
-        self._set_pre(c - 1, _imu.preintegrate(*seg, self.sbs[c - 1, 3:6], self.sbs[c - 1, 6:9], self.noise))
-        self.pres[c], self.sqrt_infos[c] = None, None
+        # IMU: join the segments c−1 → c and c → F−1 (the shared sample once), unless that
+        # is longer than max_imu_span or c−1 → c has no IMU factor already: then there is none
+        span = self.times[F - 1] - self.times[c - 1]
+        if self.segments[c - 1] is None or (self.cfg.max_imu_span is not None and span > self.cfg.max_imu_span):
+            self.segments[c - 1], self.pres[c - 1], self.sqrt_infos[c - 1] = None, None, None
+        else:
+            t1, a1, g1 = self.segments[c - 1]
+            t2, a2, g2 = self.segments[c]
+            seg = (np.concatenate([t1, t2[1:]]), np.concatenate([a1, a2[1:]]), np.concatenate([g1, g2[1:]]))
+            self.segments[c - 1] = seg
+            self._set_pre(c - 1, _imu.preintegrate(*seg, self.sbs[c - 1, 3:6], self.sbs[c - 1, 6:9], self.noise))
+        self.segments[c], self.pres[c], self.sqrt_infos[c] = None, None, None
         # landmarks hosted in the dropped frame move to the newest one, if it sees them
         T_wc = self._camera_poses()
         hosted = np.flatnonzero((self.lm_id >= 0) & (self.host == c))
@@ -449,6 +461,8 @@ class SlidingWindowEstimator:
         c = self.cfg
         for k in range(self.n - 1):
             pre = self.pres[k]
+            if pre is None:  # no IMU factor between frames k and k+1 (max_imu_span)
+                continue
             dba = np.max(np.abs(self.sbs[k, 3:6] - np.asarray(pre.b_a)))
             dbg = np.max(np.abs(self.sbs[k, 6:9] - np.asarray(pre.b_g)))
             if dba > c.bias_repropagate_acc or dbg > c.bias_repropagate_gyro:
@@ -485,7 +499,7 @@ class SlidingWindowEstimator:
             frame_mask=np.arange(F) < self.n,
             imu_pre=stacked,
             imu_sqrt_info=L,
-            imu_mask=np.arange(F - 1) < self.n - 1,
+            imu_mask=(np.arange(F - 1) < self.n - 1) & np.array([p is not None for p in self.pres]),
             host=self.host.copy(),
             uv_host=self.obs_uv[np.arange(self.M), self.host],
             lm_mask=self.lm_active.copy(),

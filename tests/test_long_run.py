@@ -108,3 +108,63 @@ def test_ten_minutes_without_recompilation_or_memory_growth():
           f"Python heap +{py_growth / frames:.0f} B/frame, RSS +{((rss_end or 0) - (rss or 0)) / 2**20:.1f} MB, "
           f"compiled {compiled}, summary {est.solve_summary()}")
     assert ate < 1.0, ate
+
+
+def _standard_then_still(t_stop, t_still):
+    """The standard trajectory until ``t_stop``, slowed down smoothly (time warp
+    ``τ(t)``, ``τ'`` from 1 to 0 by a half cosine) until ``t_still``, then at rest."""
+    import jax.numpy as jnp
+
+    std, T1, T2 = sim.standard_trajectory(), t_stop, t_still
+
+    def u(t):
+        return jnp.clip((t - T1) / (T2 - T1), 0.0, 1.0)
+
+    def tau(t):
+        return jnp.where(t < T1, t, T1 + (T2 - T1) * (u(t) / 2 + jnp.sin(jnp.pi * u(t)) / (2 * jnp.pi)))
+
+    def tau_d(t):
+        return jnp.where(t < T1, 1.0, (1 + jnp.cos(jnp.pi * u(t))) / 2)
+
+    def tau_dd(t):
+        return jnp.where((t > T1) & (t < T2), -jnp.pi / (2 * (T2 - T1)) * jnp.sin(jnp.pi * u(t)), 0.0)
+
+    return sim.Trajectory(
+        name="standard_then_still", position=lambda t: std.position(tau(t)),
+        velocity=lambda t: std.velocity(tau(t)) * tau_d(t),
+        acceleration=lambda t: std.acceleration(tau(t)) * tau_d(t) ** 2 + std.velocity(tau(t)) * tau_dd(t),
+        quaternion=lambda t: std.quaternion(tau(t)),
+        angular_velocity=lambda t: std.angular_velocity(tau(t)) * tau_d(t))
+
+
+@pytest.mark.slow
+def test_three_minutes_standing_still_without_recompilation():
+    """10 s of the standard motion, 2 s of slowing down, then 3 minutes at rest (5 Hz
+    camera).  At rest no frame has parallax, so every new frame is dropped
+    (MARGIN_SECOND_NEW) and the IMU interval from the last keyframe would grow without
+    end; beyond ``max_imu_span`` (10 s) that IMU factor is left out instead.  After a
+    warm-up of 40 s (the bound reached at ~22 s) nothing compiles again, the stored IMU
+    segments stay within the bound, the landmarks keep their depths and the estimate
+    stays within 0.5 m."""
+    seq = sim.simulate(_standard_then_still(10.0, 12.0), duration=192.0, camera_rate=CAMERA_RATE, seed=0)
+    gt = np.asarray(seq.body_poses)
+    est = SlidingWindowEstimator(seq.imu_noise_model(), seq.T_bc, CFG, gravity=seq.gravity)
+    est.initialize(seq.t_cam[0], gt[0], seq.speed_bias(0))
+    n, warmup = len(seq.t_cam), int(40 * CAMERA_RATE)
+    longest = int(CFG.max_imu_span * 200.0) + 2  # samples of a 10 s interval at 200 Hz
+    for j in range(1, n):
+        est.add_frame(seq.t_cam[j], seq.imu_segment(seq.t_cam[j - 1], seq.t_cam[j]), *seq.frame(j))
+        if j == warmup:
+            compiled = _compiled()
+        if j > warmup:
+            assert max(len(s[0]) for s in est.segments if s is not None) <= longest, j
+            if j % 100 == 0:
+                assert _compiled() == compiled, (j, _compiled(), compiled)
+    assert _compiled() == compiled
+    assert est.n_dropped > 0.9 * (n - warmup)  # at rest: (nearly) every frame dropped
+    assert est.lm_active.sum() >= 0.8 * CFG.max_landmarks  # depths kept by the frames with parallax
+    P = np.array([f.pose for f in est.online])
+    err = np.linalg.norm(P[warmup:, :3] - gt[warmup:, :3], axis=1)
+    print(f"\n3 min at rest: position error max {err.max():.3f} m, final {err[-1]:.3f} m, compiled {compiled}, "
+          f"active landmarks {int(est.lm_active.sum())}, summary {est.solve_summary()}")
+    assert err.max() < 0.5, err.max()

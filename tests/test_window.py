@@ -323,6 +323,31 @@ def test_margin_second_new_drops_non_keyframes(seq):
     assert err < 0.1, err
 
 
+def test_an_imu_factor_longer_than_max_imu_span_is_left_out(seq):
+    # every full window drops its second-newest frame; at 30 Hz the joined interval from
+    # the third-newest frame passes 0.1 s at the third drop: from then on that IMU factor
+    # is left out (VINS-Mono's rule for long factors) instead of growing
+    cfg = dataclasses.replace(CFG, keyframe_parallax=1.0, max_imu_span=0.1)
+    est = SlidingWindowEstimator(seq.imu_noise_model(), seq.T_bc, cfg, gravity=seq.gravity)
+    gt = np.asarray(seq.body_poses)
+    est.initialize(seq.t_cam[0], gt[0], seq.speed_bias(0))
+    last = CFG.frames + 8
+    for j in range(1, last):
+        est.add_frame(seq.t_cam[j], seq.imu_segment(seq.t_cam[j - 1], seq.t_cam[j]), *seq.frame(j))
+    F, n = est.F, est.n
+    assert est.n_dropped == last - CFG.frames + 1 and n == F - 1
+    gap = n - 2  # the link from the oldest kept frames to the newest
+    assert est.pres[gap] is None and est.segments[gap] is None
+    mask = np.asarray(est.window_data().imu_mask)
+    np.testing.assert_array_equal(mask, np.arange(F - 1) < gap)
+    # the factors before the gap are the original 1/30 s intervals
+    for k in range(gap):
+        np.testing.assert_allclose(float(est.pres[k].dt), est.times[k + 1] - est.times[k], rtol=1e-12)
+    assert est.last_status is not None and not Status(int(est.last_status)).name.startswith("NON_FINITE")
+    err = np.linalg.norm(est.online[-1].pose[:3] - gt[last - 1, :3])
+    assert err < 0.1, err
+
+
 def test_check_window_names_what_is_wrong(full_window):
     est = full_window
     x, d = est.state(), est.window_data()
