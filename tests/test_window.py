@@ -305,13 +305,9 @@ def test_bad_frame_input_is_rejected(seq):
 
 def test_margin_second_new_drops_non_keyframes(seq):
     # a parallax threshold no 30 Hz frame reaches: every full window drops its second-newest frame
-    cfg = dataclasses.replace(CFG, keyframe_parallax=1.0)
-    est = SlidingWindowEstimator(seq.imu_noise_model(), seq.T_bc, cfg, gravity=seq.gravity)
-    gt = np.asarray(seq.body_poses)
-    est.initialize(seq.t_cam[0], gt[0], seq.speed_bias(0))
     last = CFG.frames + 4
-    for j in range(1, last):
-        est.add_frame(seq.t_cam[j], seq.imu_segment(seq.t_cam[j - 1], seq.t_cam[j]), *seq.frame(j))
+    est = run(seq, last, dataclasses.replace(CFG, keyframe_parallax=1.0))
+    gt = np.asarray(seq.body_poses)
     assert est.n_dropped == last - CFG.frames + 1  # frames 6 … last−1 each filled the window
     assert est.n == CFG.frames - 1
     # the oldest frames stay, the joined IMU segment spans the dropped frames
@@ -327,13 +323,9 @@ def test_an_imu_factor_longer_than_max_imu_span_is_left_out(seq):
     # every full window drops its second-newest frame; at 30 Hz the joined interval from
     # the third-newest frame passes 0.1 s at the third drop: from then on that IMU factor
     # is left out (VINS-Mono's rule for long factors) instead of growing
-    cfg = dataclasses.replace(CFG, keyframe_parallax=1.0, max_imu_span=0.1)
-    est = SlidingWindowEstimator(seq.imu_noise_model(), seq.T_bc, cfg, gravity=seq.gravity)
-    gt = np.asarray(seq.body_poses)
-    est.initialize(seq.t_cam[0], gt[0], seq.speed_bias(0))
     last = CFG.frames + 8
-    for j in range(1, last):
-        est.add_frame(seq.t_cam[j], seq.imu_segment(seq.t_cam[j - 1], seq.t_cam[j]), *seq.frame(j))
+    est = run(seq, last, dataclasses.replace(CFG, keyframe_parallax=1.0, max_imu_span=0.1))
+    gt = np.asarray(seq.body_poses)
     F, n = est.F, est.n
     assert est.n_dropped == last - CFG.frames + 1 and n == F - 1
     gap = n - 2  # the link from the oldest kept frames to the newest
