@@ -56,12 +56,10 @@ def pinv_psd(A, eps):
     return (V * jnp.where(keep, 1.0 / jnp.where(keep, e, 1.0), 0.0)) @ V.T
 
 
-def _terms(data: WindowData, frame: int, factors: bool) -> WindowData:
-    """``data`` reduced to the terms that are marginalized with ``frame`` (the prior always)."""
+def _terms(data: WindowData, frame: int) -> WindowData:
+    """``data`` reduced to the factors marginalized with ``frame``: its IMU factors and the
+    visual factors of the landmarks it hosts (the prior stays)."""
     F = data.frame_mask.shape[0]
-    if not factors:
-        return dataclasses.replace(data, imu_mask=jnp.zeros_like(data.imu_mask), obs_mask=jnp.zeros_like(data.obs_mask),
-                                   lm_mask=jnp.zeros_like(data.lm_mask))
     k = jnp.arange(F - 1)
     hosted = data.host == frame
     return dataclasses.replace(data, imu_mask=data.imu_mask & ((k == frame) | (k == frame - 1)),
@@ -84,8 +82,12 @@ def marginalize_frame(problem: WindowProblem, x: WindowState, data: WindowData, 
     F, m = x.poses.shape[0], FRAME_DIM
     if not 0 <= frame < F:
         raise ValueError(f"marginalize_frame: frame must be a slot in [0, {F}), got {frame}")
-    sys, _ = problem.linearize(x, _terms(data, frame, factors))
-    S, g, _ = sys.reduced(jnp.zeros(sys.b.shape[0]))  # landmarks eliminated
+    if factors:
+        sys, _ = problem.linearize(x, _terms(data, frame))
+        S, g, _ = sys.reduced(jnp.zeros(sys.b.shape[0]))  # landmarks eliminated
+    else:  # the prior alone: its normal equations, without evaluating the (masked) factors
+        J, r = problem.prior_jacobian(x, data), problem.prior_residual(x, data)
+        S, g = J.T @ J, -(r @ J)
     live = jnp.repeat(data.frame_mask, m)
     S = jnp.where(live[:, None] & live[None, :], S, 0.0)
     g = jnp.where(live, g, 0.0)
@@ -97,7 +99,9 @@ def marginalize_frame(problem: WindowProblem, x: WindowState, data: WindowData, 
     H = S[np.ix_(ki, ki)] - S_km @ S_mm_inv @ S_km.T
     b = g[ki] - S_km @ (S_mm_inv @ g[mi])
     n = m * F
-    J0, r0 = sqrt_form(jnp.zeros((n, n)).at[: n - m, : n - m].set(H), jnp.zeros(n).at[: n - m].set(b), eps)
+    J0k, r0k = sqrt_form(H, b, eps)  # over the kept frames; the freed last slot gets zero columns
+    J0 = jnp.zeros((n, n)).at[: n - m, : n - m].set(J0k)
+    r0 = jnp.zeros(n).at[: n - m].set(r0k)
     poses_lin = jnp.concatenate([x.poses[others], _pose.identity()[None]], axis=0)
     sb_lin = jnp.concatenate([x.speed_bias[others], jnp.zeros((1, 9))], axis=0)
     return Prior(J0, r0, poses_lin, sb_lin)
