@@ -1,6 +1,7 @@
-"""Marginalization of one window frame into the prior (seed eqs. 88-90; VINS-Mono's two cases).
+"""Marginalization of one window frame into the prior term ``‖r_p − J_p 𝒳‖²`` of seed eq. 19.
 
-One compiled implementation serves both of VINS-Mono's cases:
+The lecture uses the prior but does not derive how it is formed; this follows VINS-Mono.
+One compiled implementation serves both of its cases:
 
 * **MARGIN_OLD** (``factors=True``, frame 0): the frame, its IMU factor and the visual
   factors of the landmarks it hosts, with the old prior, are linearized at the current
