@@ -87,8 +87,7 @@ def marginalize_frame(problem: WindowProblem, x: WindowState, data: WindowData, 
         sys, _ = problem.linearize(x, _terms(data, frame))
         S, g, _ = sys.reduced(jnp.zeros(sys.b.shape[0]))  # landmarks eliminated
     else:  # the prior alone: its normal equations, without evaluating the (masked) factors
-        J, r = problem.prior_jacobian(x, data), problem.prior_residual(x, data)
-        S, g = J.T @ J, -(r @ J)
+        S, g, _ = problem.prior_normal_equations(x, data)
     live = jnp.repeat(data.frame_mask, m)
     S = jnp.where(live[:, None] & live[None, :], S, 0.0)
     g = jnp.where(live, g, 0.0)

@@ -27,6 +27,7 @@ import time
 import tracemalloc
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -113,8 +114,6 @@ def test_ten_minutes_without_recompilation_or_memory_growth():
 def _standard_then_still(t_stop, t_still):
     """The standard trajectory until ``t_stop``, slowed down smoothly (time warp
     ``τ(t)``, ``τ'`` from 1 to 0 by a half cosine) until ``t_still``, then at rest."""
-    import jax.numpy as jnp
-
     std, T1, T2 = sim.standard_trajectory(), t_stop, t_still
 
     def u(t):
