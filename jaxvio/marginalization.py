@@ -26,12 +26,12 @@ from __future__ import annotations
 import dataclasses
 from functools import partial
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 
 from . import pose as _pose
 from .problem import FRAME_DIM, Prior, WindowData, WindowProblem, WindowState
+from .solver import xla_options as _xla_options
 
 __all__ = ["marginalize_frame", "marginalize_oldest", "pinv_psd", "sqrt_form"]
 
@@ -67,7 +67,7 @@ def _terms(data: WindowData, frame: int) -> WindowData:
                                obs_mask=data.obs_mask & hosted[data.obs_landmark], lm_mask=data.lm_mask & hosted)
 
 
-@partial(jax.jit, static_argnames=("problem", "frame", "factors"))
+@partial(_xla_options.jit, static_argnames=("problem", "frame", "factors"))  # the solver loops' options
 def marginalize_frame(problem: WindowProblem, x: WindowState, data: WindowData, frame: int, eps: float = 1e-8,
                       factors: bool = True) -> Prior:
     """The prior after marginalizing window slot ``frame`` (see the module docstring).
