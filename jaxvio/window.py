@@ -59,7 +59,13 @@ class WindowConfig:
     # observations of the highest landmark slots are left out of that solve (counted in
     # n_observations_truncated)
     max_observations: int | None = None
-    max_iterations: int = 10  # LM iterations per window solve
+    max_iterations: int = 10  # LM iterations per window solve (at most)
+    # relative decrease below which a window solve stops (Tolerances.ftol, Ceres's
+    # function_tolerance).  With first-order Cauchy weights LM converges linearly (the
+    # cost falls ~4x per iteration); below 1e-4 of F (~0.1 of a cost ~1000) the rest of
+    # the decrease moves the estimate by ~0.2 sigma at most.  Standard sequence, seeds 0-4:
+    # 4.8 iterations per solve instead of 10, ATE within 2 % (README)
+    ftol: float = 1e-4
     vis_sqrt_info: float = 460.0 / 1.5  # focal / 1.5 px, as VINS-Mono
     kernel: object = _robust.Cauchy(1.0)
     # Cauchy's rho'' < 0 everywhere: Ceres then weights first-order (J~ = sqrt(rho') J). With
@@ -191,6 +197,9 @@ def _check_config(c: WindowConfig) -> None:
             raise ValueError(f"WindowConfig.{name} must be None or a finite positive number, got {v!r}")
     if not c.max_depth > c.min_depth:
         raise ValueError(f"WindowConfig.max_depth ({c.max_depth}) must exceed min_depth ({c.min_depth})")
+    if isinstance(c.ftol, bool) or not (isinstance(c.ftol, (int, float, np.floating)) and np.isfinite(c.ftol)
+                                        and 0 <= c.ftol < 1):
+        raise ValueError(f"WindowConfig.ftol must be a number in [0, 1), got {c.ftol!r}")
     if c.jacobians not in ("analytic", "autodiff"):
         raise ValueError(f"WindowConfig.jacobians must be 'analytic' or 'autodiff', got {c.jacobians!r}")
     if c.robust_mode not in _robust.MODES:
@@ -256,7 +265,7 @@ class SlidingWindowEstimator:
         self.n_observations_truncated = 0  # observations beyond the capacity K, left out of a solve
         self._entries = (np.zeros(0, np.int64), np.zeros(0, np.int64))  # (slot, frame) of the last window's entries
         self._truncated = 0  # observations the last window_data() left out (over K)
-        self._tol = window_tolerances(tau=config.tau)
+        self._tol = window_tolerances(ftol=config.ftol, tau=config.tau)
         self._dummy_pre = jax.tree_util.tree_map(np.asarray, _imu.preintegrate(
             np.array([0.0, 0.005]), np.tile([0.0, 0.0, 9.81], (2, 1)), np.zeros((2, 3)), np.zeros(3), np.zeros(3),
             noise, keep_samples=False))

@@ -1,7 +1,7 @@
 """Semi-real VIO on EuRoC: real IMU + ground truth, synthetic features (``jaxvio.semireal``).
 
     python scripts/run_euroc.py [--data DIR] [--only V1_02_segment V1_01_easy] [--from-motion] [--tum]
-                                [--seed 0] [--iterations 10]
+                                [--seed 0] [--iterations 10] [--ftol 1e-4]
 
 Runs :func:`jaxvio.semireal.run_sequence` (default ``WindowConfig``, IMU noise of the
 shipped ``imu0_sensor.yaml``, 20 Hz frames on the ground-truth times, features
@@ -127,15 +127,17 @@ def main():
     ap.add_argument("--tum", action="store_true")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--iterations", type=int, default=WindowConfig().max_iterations)
+    ap.add_argument("--ftol", type=float, default=WindowConfig().ftol,
+                    help="relative decrease that ends a window solve (WindowConfig.ftol)")
     a = ap.parse_args()
     if not a.data.is_dir():
         raise SystemExit(f"EuRoC data not found at {a.data} (set --data or JAXVIO_SHARED_DATA)")
-    cfg = WindowConfig(max_iterations=a.iterations)
+    cfg = WindowConfig(max_iterations=a.iterations, ftol=a.ftol)
     fd = semireal.FEATURE_DEFAULTS
     print(f"semi-real VIO: real EuRoC IMU, synthetic features (seed {a.seed}, {fd['pixel_noise_px']:g} px, "
           f"<= {fd['max_features']} tracks, mean track {fd['mean_track_length']:g} frames); "
           f"window {cfg.window_size} + 1, "
-          f"{cfg.max_iterations} LM iterations; IMU noise of imu0_sensor.yaml\n", flush=True)
+          f"at most {cfg.max_iterations} LM iterations (ftol {cfg.ftol:g}); IMU noise of imu0_sensor.yaml\n", flush=True)
     header = ("| sequence | ground truth | start | frames | span [s] | ATE 4-DoF [m] | ATE SE(3) [m] | "
               "RPE 1 s trans. [m] | RPE 1 s rot. [deg] | dead reckoning ATE 4-DoF [m] | ratio | solve median [ms] | "
               "wall [s] |")

@@ -188,6 +188,26 @@ def test_solution_is_stationary_point_of_plain_cost(full_window):
     assert np.max(np.abs(g1)) <= 1e-6 * np.max(np.abs(g0)), (np.max(np.abs(g1)), np.max(np.abs(g0)))
 
 
+def test_the_estimator_stops_its_solves_at_ftol_and_leaves_little_of_the_decrease(seq, full_window):
+    """``WindowConfig.ftol`` ends a window solve when an iteration lowers the cost by less
+    than ``ftol·F``.  The estimator's solves stop that way, before ``max_iterations``; and
+    from a perturbed start, what such a solve leaves of the decrease to the tight optimum is
+    below ``ftol·F`` (LM converges linearly here, each iteration taking most of the rest)."""
+    est = full_window
+    st, summary = np.asarray(est.solve_status), est.solve_summary()
+    # (the first solves, of one or two frames, end on the step test)
+    assert summary["converged"] >= 0.8 * st.size and np.mean(st == Status.CONVERGED_RELATIVE_DECREASE) >= 0.5, summary
+    assert np.mean(est.solve_iterations) < CFG.max_iterations - 1, est.solve_iterations
+    x0, d = est.state(), est.window_data()
+    noise = np.random.default_rng(0).normal(size=x0.inv_depth.shape)
+    x1 = dataclasses.replace(x0, inv_depth=x0.inv_depth * (1.0 + 0.05 * noise))  # depths off by 5 %
+    loose = solve_window(est.problem, x1, d, max_iterations=50, tol=window_tolerances(ftol=CFG.ftol))
+    tight = solve_window(est.problem, x1, d, max_iterations=200, tol=window_tolerances(0.0, 1e-15, 1e-15))
+    assert int(loose.status) == Status.CONVERGED_RELATIVE_DECREASE and int(loose.iterations) < int(tight.iterations)
+    F, F_opt = float(loose.cost), float(tight.cost)
+    assert 0.0 <= F - F_opt <= CFG.ftol * F, (F, F_opt, float(loose.initial_cost))
+
+
 def test_analytic_and_autodiff_modes_reach_same_solution(full_window):
     est = full_window
     d, x0 = est.window_data(), est.state()
@@ -393,6 +413,10 @@ def test_landmark_ids_are_validated_and_new_ids_start_tracks(seq):
     (dict(config=WindowConfig(tau=-1.0)), "tau"),
     (dict(config=WindowConfig(min_depth=5.0, max_depth=1.0)), "max_depth"),
     (dict(config=WindowConfig(prior_tilt_sigma=float("nan"))), "prior_tilt_sigma"),
+    (dict(config=WindowConfig(ftol=-1e-4)), "WindowConfig.ftol"),
+    (dict(config=WindowConfig(ftol=float("nan"))), "WindowConfig.ftol"),
+    (dict(config=WindowConfig(ftol=1.0)), "WindowConfig.ftol"),
+    (dict(config=WindowConfig(ftol=True)), "WindowConfig.ftol"),
     (dict(config=WindowConfig(robust_mode="second")), "robust_mode"),
     (dict(config=WindowConfig(jacobians="numeric")), "jacobians"),
     (dict(config="fast"), "WindowConfig"),
