@@ -26,6 +26,7 @@ from __future__ import annotations
 import dataclasses
 from functools import partial
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -83,27 +84,43 @@ def marginalize_frame(problem: WindowProblem, x: WindowState, data: WindowData, 
     F, m = x.poses.shape[0], FRAME_DIM
     if not 0 <= frame < F:
         raise ValueError(f"marginalize_frame: frame must be a slot in [0, {F}), got {frame}")
-    if factors:
-        sys, _ = problem.linearize(x, _terms(data, frame))
-        S, g, _ = sys.reduced(jnp.zeros(sys.b.shape[0]))  # landmarks eliminated
-    else:  # the prior alone: its normal equations, without evaluating the (masked) factors
-        S, g, _ = problem.prior_normal_equations(x, data)
+    n = m * F
     live = jnp.repeat(data.frame_mask, m)
-    S = jnp.where(live[:, None] & live[None, :], S, 0.0)
-    g = jnp.where(live, g, 0.0)
     others = np.array([j for j in range(F) if j != frame])
     mi = np.arange(m * frame, m * (frame + 1))
     ki = (m * others[:, None] + np.arange(m)).reshape(-1)
-    S_mm_inv = pinv_psd(S[np.ix_(mi, mi)], eps)
-    S_km = S[np.ix_(ki, mi)]
-    H = S[np.ix_(ki, ki)] - S_km @ S_mm_inv @ S_km.T
-    b = g[ki] - S_km @ (S_mm_inv @ g[mi])
-    n = m * F
-    J0k, r0k = sqrt_form(H, b, eps)  # over the kept frames; the freed last slot gets zero columns
-    J0 = jnp.zeros((n, n)).at[: n - m, : n - m].set(J0k)
-    r0 = jnp.zeros(n).at[: n - m].set(r0k)
     poses_lin = jnp.concatenate([x.poses[others], _pose.identity()[None]], axis=0)
     sb_lin = jnp.concatenate([x.speed_bias[others], jnp.zeros((1, 9))], axis=0)
+
+    def schur():
+        if factors:
+            sys, _ = problem.linearize(x, _terms(data, frame))
+            S, g, _ = sys.reduced(jnp.zeros(sys.b.shape[0]))  # landmarks eliminated
+        else:  # the prior alone: its normal equations, without evaluating the (masked) factors
+            S, g, _ = problem.prior_normal_equations(x, data)
+        S = jnp.where(live[:, None] & live[None, :], S, 0.0)
+        g = jnp.where(live, g, 0.0)
+        S_mm_inv = pinv_psd(S[np.ix_(mi, mi)], eps)
+        S_km = S[np.ix_(ki, mi)]
+        H = S[np.ix_(ki, ki)] - S_km @ S_mm_inv @ S_km.T
+        b = g[ki] - S_km @ (S_mm_inv @ g[mi])
+        J0k, r0k = sqrt_form(H, b, eps)  # over the kept frames; the freed last slot gets zero columns
+        return jnp.zeros((n, n)).at[: n - m, : n - m].set(J0k), jnp.zeros(n).at[: n - m].set(r0k)
+
+    if factors:
+        return Prior(*schur(), poses_lin, sb_lin)
+    # A prior without information on the frame (its columns exactly zero: the frame came
+    # after the last marginalization, so in a run of dropped frames every other drop) loses
+    # nothing by the Schur complement.  Re-linearized at x, (J₀ D, r₀ + J₀ (x ⊟ x_lin)) is
+    # already a square root of its normal equations: its columns are moved, with no
+    # eigendecomposition (VINS-Mono, too, leaves such a prior as it is).
+    J = jnp.where(live[None, :], problem.prior_jacobian(x, data), 0.0)
+    r = problem.prior_residual(x, data)
+
+    def shift():
+        return jnp.zeros((n, n)).at[:, : n - m].set(J[:, ki]), r
+
+    J0, r0 = jax.lax.cond(jnp.all(J[:, mi] == 0.0), shift, schur)
     return Prior(J0, r0, poses_lin, sb_lin)
 
 

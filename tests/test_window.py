@@ -254,16 +254,32 @@ def test_marginalization_prior_is_the_schur_complement(seq):
     assert np.abs(J0[:, empty_after]).max() < 1e-9 * np.abs(J0).max()
 
 
-def test_margin_second_new_prior_is_the_schur_complement_of_the_prior(full_window):
+@pytest.fixture(scope="module")
+def dropping_window(seq):
+    """A window whose every full state dropped its second-newest frame: the newest live
+    frame came after the last marginalization, so the prior holds nothing on it."""
+    return run(seq, CFG.frames + 2, dataclasses.replace(CFG, keyframe_parallax=1.0))
+
+
+@pytest.mark.parametrize("which", ["full_window", "dropping_window"])
+def test_margin_second_new_prior_is_the_schur_complement_of_the_prior(which, request):
     """MARGIN_SECOND_NEW folds only the prior's information on frame F−2 into the new
     prior.  Oracle: jax.jacfwd of the prior residual at the estimate (not the analytic
     prior Jacobian), H = JᵀJ, b = −Jᵀr, frame F−2 eliminated with numpy's pinv, the other
-    frames moved down one slot."""
-    est = full_window
+    frames moved down one slot.  In ``dropping_window`` the prior has no information on
+    that frame (its columns are moved, without an eigendecomposition).  The frames are
+    moved off the prior's linearization point first (~0.05 rad), so that re-linearizing
+    the prior matters."""
+    est = request.getfixturevalue(which)
     x, d = est.state(), est.window_data()
     prob, F, m = est.problem, est.F, FRAME_DIM
+    dx = np.zeros(m * F + est.M)
+    dx[: m * F] = 0.05 * np.random.default_rng(2).normal(size=m * F)
+    x = prob.retract(x, jnp.asarray(dx))
     c = F - 2
     assert est.n == F - 1 and np.abs(np.asarray(d.prior.J)).max() > 0  # slot c is the newest live frame
+    on_c = np.abs(np.asarray(d.prior.J)[:, m * c: m * (c + 1)]).max()
+    assert (on_c == 0.0) == (which == "dropping_window"), on_c
     n_p = m * F
     J = np.asarray(jax.jacfwd(lambda e: prob.prior_residual(prob.retract(x, jnp.concatenate([e, jnp.zeros(est.M)])),
                                                             d))(jnp.zeros(n_p)))
@@ -281,6 +297,9 @@ def test_margin_second_new_prior_is_the_schur_complement_of_the_prior(full_windo
     k = n_p - m
     np.testing.assert_allclose((J0.T @ J0)[:k, :k], Hk, atol=1e-7 * np.abs(Hk).max())
     np.testing.assert_allclose(-(J0.T @ r0)[:k], bk, atol=1e-7 * np.abs(bk).max() + 1e-9)
+    # the prior's constant ½‖r₀‖² is the least it can be, ½ bᵀH⁺b: r₀ in the range of J₀
+    c_min = 0.5 * bk @ np.linalg.lstsq(Hk, bk, rcond=1e-12)[0]
+    np.testing.assert_allclose(0.5 * r0 @ r0, c_min, rtol=1e-6, atol=1e-9)
     assert np.all(J0[:, k:] == 0)
     keep = [j for j in range(F) if j != c]
     np.testing.assert_array_equal(np.asarray(prior.poses_lin)[: F - 1], np.asarray(x.poses)[keep])
