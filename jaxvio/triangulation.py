@@ -14,10 +14,20 @@ __all__ = ["camera_from_body", "triangulate"]
 
 
 def camera_from_body(T_wb, T_bc):
-    """``(R_wc, p_wc)`` of ``T_wc = T_wb · T_bc`` as numpy arrays (poses ``[p, q_wxyz]``)."""
-    R_wb = np.array(mat3.from_quaternion(np.asarray(T_wb[3:])))
-    R_bc = np.array(mat3.from_quaternion(np.asarray(T_bc[3:])))
-    return R_wb @ R_bc, R_wb @ np.asarray(T_bc[:3]) + np.asarray(T_wb[:3])
+    """``(R_wc, p_wc)`` of ``T_wc = T_wb · T_bc`` as numpy arrays (poses ``[p, q_wxyz]``):
+    ``R_wc = R_wb R_bc``, ``p_wc = R_wb p_bc + p_wb``.  ``T_wb`` may hold a batch of
+    poses, ``(..., 7)``; then ``R_wc`` is ``(..., 3, 3)`` and ``p_wc`` ``(..., 3)``."""
+    T_wb, T_bc = np.asarray(T_wb), np.asarray(T_bc)
+    R_wb = _rotation_matrices(T_wb[..., 3:])
+    R_bc = _rotation_matrices(T_bc[3:])
+    return R_wb @ R_bc, R_wb @ T_bc[:3] + T_wb[..., :3]
+
+
+def _rotation_matrices(q):
+    """``(..., 3, 3)`` from ``(..., 4)`` unit quaternions (:func:`jaxvio.mat3.from_quaternion`
+    applied to the components, so one numpy pass serves the whole batch)."""
+    R = np.array(mat3.from_quaternion(np.moveaxis(q, -1, 0)))  # (3, 3, ...)
+    return np.moveaxis(R, (0, 1), (-2, -1))
 
 
 def triangulate(cameras, uvs):

@@ -159,6 +159,7 @@ def solve_failed(res) -> bool:
 
 
 _sqrt_information = jax.jit(_imu.sqrt_information)
+_IDENTITY_POSE = np.asarray(_pose.identity())  # [p, q] of an empty slot (numpy: copied on assignment)
 
 
 @partial(jax.jit, static_argnames=("problem",))
@@ -235,7 +236,7 @@ class SlidingWindowEstimator:
         self.problem = WindowProblem(kernel=config.kernel, jacobians=config.jacobians, robust_mode=config.robust_mode)
         F, M = config.frames, config.max_landmarks
         self.F, self.M = F, M
-        self.poses = np.tile(np.asarray(_pose.identity()), (F, 1))
+        self.poses = np.tile(_IDENTITY_POSE, (F, 1))
         self.sbs = np.zeros((F, 9))
         self.inv_depth = np.ones(M)
         self.times = np.full(F, np.nan)
@@ -380,7 +381,7 @@ class SlidingWindowEstimator:
         c = F - 2
         # prior: its information on frame c marginalized at the current estimate, F−1 → F−2
         self.prior = jax.tree_util.tree_map(np.asarray, _marginalization.marginalize_frame(
-            self.problem, self.state(), self.window_data(), c, self.cfg.marginalization_eps, factors=False))
+            self.problem, self._numpy_state(), self.window_data(), c, self.cfg.marginalization_eps, factors=False))
         # IMU: join the segments c−1 → c and c → F−1 (the shared sample once), unless that
         # is longer than max_imu_span or c−1 → c has no IMU factor already: then there is none
         span = self.times[F - 1] - self.times[c - 1]
@@ -402,7 +403,7 @@ class SlidingWindowEstimator:
             self._free(s)
         # slot F−1 → F−2
         self.poses[c], self.sbs[c], self.times[c] = self.poses[F - 1], self.sbs[F - 1], self.times[F - 1]
-        self.poses[F - 1], self.sbs[F - 1], self.times[F - 1] = np.asarray(_pose.identity()), 0.0, np.nan
+        self.poses[F - 1], self.sbs[F - 1], self.times[F - 1] = _IDENTITY_POSE, 0.0, np.nan
         self.obs_uv[:, c], self.obs_mask[:, c] = self.obs_uv[:, F - 1], self.obs_mask[:, F - 1]
         self.obs_uv[:, F - 1], self.obs_mask[:, F - 1] = 0.0, False
         self.host = np.where(self.host == F - 1, c, self.host).astype(np.int32)
@@ -425,7 +426,8 @@ class SlidingWindowEstimator:
 
     def _camera_poses(self):
         """``(R_wc, p_wc)`` of every slot."""
-        return [camera_from_body(self.poses[j], self.T_bc) for j in range(self.F)]
+        R, p = camera_from_body(self.poses, self.T_bc)  # one batched pass over the slots
+        return list(zip(R, p))
 
     def _triangulate_new(self):
         T_wc = None
@@ -526,6 +528,11 @@ class SlidingWindowEstimator:
     def state(self) -> WindowState:
         return WindowState(jnp.asarray(self.poses), jnp.asarray(self.sbs), jnp.asarray(self.inv_depth))
 
+    def _numpy_state(self) -> WindowState:
+        # for the compiled kernels: numpy copies, handed to jit as they are (jnp.asarray costs
+        # a dispatch per array)
+        return WindowState(self.poses.copy(), self.sbs.copy(), self.inv_depth.copy())
+
     # ---- diagnostics -----------------------------------------------------------------
     @property
     def last_status(self) -> Status | None:
@@ -555,7 +562,7 @@ class SlidingWindowEstimator:
     def _solve(self):
         data = self.window_data()
         self.n_observations_truncated += self._truncated
-        x0 = self.state()
+        x0 = self._numpy_state()
         t0 = time.perf_counter()
         res = jax.block_until_ready(solve_window(self.problem, x0, data, max_iterations=self.cfg.max_iterations,
                                                  tol=self._tol))
@@ -626,7 +633,7 @@ class SlidingWindowEstimator:
     def _marginalize_and_slide(self):
         data = self.window_data()
         self.prior = jax.tree_util.tree_map(np.asarray, _marginalization.marginalize_oldest(
-            self.problem, self.state(), data, self.cfg.marginalization_eps))
+            self.problem, self._numpy_state(), data, self.cfg.marginalization_eps))
         self.final.append(FrameEstimate(float(self.times[0]), self.poses[0].copy(), self.sbs[0].copy()))
         # re-host landmarks hosted in slot 0 to the next frame that sees them
         T_wc = self._camera_poses()
@@ -637,7 +644,7 @@ class SlidingWindowEstimator:
         for s in hosted[~seen]:
             self._free(s)
         # slide every per-frame array by one slot
-        self.poses = np.concatenate([self.poses[1:], np.asarray(_pose.identity())[None]])
+        self.poses = np.concatenate([self.poses[1:], _IDENTITY_POSE[None]])
         self.sbs = np.concatenate([self.sbs[1:], np.zeros((1, 9))])
         self.times = np.append(self.times[1:], np.nan)
         self.segments = self.segments[1:] + [None]

@@ -94,3 +94,37 @@ def test_against_simulator_observations():
         X_c0 = pose.transform(pose.inverse(T_wc0), np.asarray(seq.landmarks[l]))
         r = vision.residual(T0, T1, T_bc, 1.0 / X_c0[2], in0[l], in1[l])
         assert np.max(np.abs(np.asarray(r))) < 1e-9
+
+
+def test_camera_from_body_batched_equals_the_pose_composition():
+    """``triangulation.camera_from_body`` (numpy, one pass over a batch of poses) against
+    ``pose.compose`` and ``pose.to_matrix`` (jnp), pose by pose."""
+    from jaxvio.triangulation import camera_from_body
+
+    rng = np.random.default_rng(4)
+    T_wb = np.stack([np.asarray(pose.make(rng.normal(size=3), random_quat(rng))) for _ in range(6)])
+    T_bc = np.asarray(pose.make(rng.normal(scale=0.1, size=3), random_quat(rng)))
+    R, p = camera_from_body(T_wb, T_bc)
+    assert R.shape == (6, 3, 3) and p.shape == (6, 3)
+    for j in range(6):
+        M = np.asarray(pose.to_matrix(pose.compose(T_wb[j], T_bc)))
+        np.testing.assert_allclose(R[j], M[:3, :3], atol=1e-14)
+        np.testing.assert_allclose(p[j], M[:3, 3], atol=1e-14)
+        R1, p1 = camera_from_body(T_wb[j], T_bc)  # one pose: the same numbers (to rounding)
+        np.testing.assert_allclose(R1, R[j], rtol=0, atol=1e-15)
+        np.testing.assert_allclose(p1, p[j], rtol=0, atol=1e-15)
+
+
+def test_linear_triangulation_recovers_a_point_from_exact_views():
+    from jaxvio.triangulation import camera_from_body, triangulate
+
+    rng = np.random.default_rng(5)
+    X = np.array([1.0, -0.5, 6.0])
+    T_bc = np.asarray(pose.identity())
+    cams = [camera_from_body(np.asarray(pose.make(np.array([0.3 * k, 0.1 * k, 0.0]),
+                                                  so3.exp(rng.normal(scale=0.05, size=3)))), T_bc) for k in range(4)]
+    uvs = []
+    for R, p in cams:
+        Xc = R.T @ (X - p)
+        uvs.append(Xc[:2] / Xc[2])
+    np.testing.assert_allclose(triangulate(cams, np.array(uvs)), X, rtol=0, atol=1e-9)
