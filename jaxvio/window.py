@@ -564,8 +564,10 @@ class SlidingWindowEstimator:
         self.n_observations_truncated += self._truncated
         x0 = self._numpy_state()
         t0 = time.perf_counter()
+        # check=False: the estimator built this window from inputs validated in add_frame
+        # (check_window would cost ~0.3 ms a frame); inside jit a non-finite start is NON_FINITE
         res = jax.block_until_ready(solve_window(self.problem, x0, data, max_iterations=self.cfg.max_iterations,
-                                                 tol=self._tol))
+                                                 tol=self._tol, check=False))
         self.solve_times.append(time.perf_counter() - t0)
         status = int(res.status)
         self.solve_status.append(status)
