@@ -16,9 +16,12 @@ the marginalized block ``m``, every other live frame in ``k``)::
 
     H* = S_kk − S_km S_mm⁺ S_mk,    b* = g_k − S_km S_mm⁺ g_m          (Schur complement)
 
-and the new prior is stored in square-root form ``J₀ᵀJ₀ = H*``, ``J₀ᵀr₀ = −b*``
-(:func:`sqrt_form`, eigen-decomposition as VINS-Mono), over the kept frames shifted
-down one slot (the last slot empty), linearized at the current estimate.
+and the new prior is stored in square-root form ``J₀ᵀJ₀ = H*``, ``J₀ᵀr₀ = −b*``, over the
+kept frames shifted down one slot (the last slot empty), linearized at the current
+estimate.  MARGIN_OLD forms ``H*`` and factors it (:func:`sqrt_form`, eigendecomposition,
+as VINS-Mono); MARGIN_SECOND_NEW has the prior's square root already and projects it
+(``J_k − U Uᵀ J_k`` with ``U`` spanning the range of ``J_c``: the same ``H*``, no
+eigendecomposition of the 150×150 block).
 """
 
 from __future__ import annotations
@@ -26,7 +29,6 @@ from __future__ import annotations
 import dataclasses
 from functools import partial
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -92,12 +94,9 @@ def marginalize_frame(problem: WindowProblem, x: WindowState, data: WindowData, 
     poses_lin = jnp.concatenate([x.poses[others], _pose.identity()[None]], axis=0)
     sb_lin = jnp.concatenate([x.speed_bias[others], jnp.zeros((1, 9))], axis=0)
 
-    def schur():
-        if factors:
-            sys, _ = problem.linearize(x, _terms(data, frame))
-            S, g, _ = sys.reduced(jnp.zeros(sys.b.shape[0]))  # landmarks eliminated
-        else:  # the prior alone: its normal equations, without evaluating the (masked) factors
-            S, g, _ = problem.prior_normal_equations(x, data)
+    if factors:
+        sys, _ = problem.linearize(x, _terms(data, frame))
+        S, g, _ = sys.reduced(jnp.zeros(sys.b.shape[0]))  # landmarks eliminated
         S = jnp.where(live[:, None] & live[None, :], S, 0.0)
         g = jnp.where(live, g, 0.0)
         S_mm_inv = pinv_psd(S[np.ix_(mi, mi)], eps)
@@ -105,23 +104,21 @@ def marginalize_frame(problem: WindowProblem, x: WindowState, data: WindowData, 
         H = S[np.ix_(ki, ki)] - S_km @ S_mm_inv @ S_km.T
         b = g[ki] - S_km @ (S_mm_inv @ g[mi])
         J0k, r0k = sqrt_form(H, b, eps)  # over the kept frames; the freed last slot gets zero columns
-        return jnp.zeros((n, n)).at[: n - m, : n - m].set(J0k), jnp.zeros(n).at[: n - m].set(r0k)
-
-    if factors:
-        return Prior(*schur(), poses_lin, sb_lin)
-    # A prior without information on the frame (its columns exactly zero: the frame came
-    # after the last marginalization, so in a run of dropped frames every other drop) loses
-    # nothing by the Schur complement.  Re-linearized at x, (J₀ D, r₀ + J₀ (x ⊟ x_lin)) is
-    # already a square root of its normal equations: its columns are moved, with no
-    # eigendecomposition (VINS-Mono, too, leaves such a prior as it is).
+        return Prior(jnp.zeros((n, n)).at[: n - m, : n - m].set(J0k), jnp.zeros(n).at[: n - m].set(r0k),
+                     poses_lin, sb_lin)
+    # The prior alone, ½‖r + J δ‖² with J = [J_k  J_c] re-linearized at x (J₀ D, r₀ + J₀(x ⊟ x_lin)).
+    # Minimized over δ_c it is ½‖P (r + J_k δ_k)‖², P = I − U Uᵀ the projection off the range
+    # of J_c (U: its left singular vectors, singular values s with s² > eps·max(1, s_max²), as
+    # pinv_psd keeps them): the Schur complement J_kᵀ P J_k in square-root form, with no
+    # eigendecomposition.  P r lies in the range of P J_k, so ½‖P r‖² is the least constant,
+    # as in sqrt_form.  A prior without information on the frame (J_c = 0: the frame came
+    # after the last marginalization) is only re-linearized and its columns moved.
     J = jnp.where(live[None, :], problem.prior_jacobian(x, data), 0.0)
     r = problem.prior_residual(x, data)
-
-    def shift():
-        return jnp.zeros((n, n)).at[:, : n - m].set(J[:, ki]), r
-
-    J0, r0 = jax.lax.cond(jnp.all(J[:, mi] == 0.0), shift, schur)
-    return Prior(J0, r0, poses_lin, sb_lin)
+    U, sv, _ = jnp.linalg.svd(J[:, mi], full_matrices=False)
+    U = U * (sv**2 > eps * jnp.maximum(1.0, jnp.max(sv) ** 2))[None, :]
+    J_k = J[:, ki]
+    return Prior(jnp.zeros((n, n)).at[:, : n - m].set(J_k - U @ (U.T @ J_k)), r - U @ (U.T @ r), poses_lin, sb_lin)
 
 
 def marginalize_oldest(problem: WindowProblem, x: WindowState, data: WindowData, eps: float = 1e-8) -> Prior:

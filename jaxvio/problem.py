@@ -485,11 +485,6 @@ class WindowProblem:
         phi = jax.vmap(so3.minus)(x.poses[:, 3:], data.prior.poses_lin[:, 3:])
         return jax.vmap(so3.right_jacobian_inv)(phi)
 
-    def prior_normal_equations(self, x: WindowState, data: WindowData):
-        """``(JᵀJ, −Jᵀr, ½‖r‖²)`` of the prior alone over the frame tangents, ``J`` =
-        :meth:`prior_jacobian` (what the assembly adds as the prior's dense term)."""
-        return _PriorTerm(self, data).normal_equations(x)
-
     def prior_jacobian(self, x: WindowState, data: WindowData):
         """``(15F, 15F)`` Jacobian of the prior residual w.r.t. the frame tangents: ``J₀ D``
         (:meth:`prior_tangent_blocks`), frame by frame; checked against ``jax.jacfwd`` in the tests."""
