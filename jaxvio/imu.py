@@ -1203,8 +1203,9 @@ def preintegrate(
 
 def _build(t, acc, gyr, b_a, b_g, noise, method, propagation, sample_period, keep_samples):
     tp, ap, gp = _pad_samples(t, acc, gyr)
+    # (numpy scalars: a jnp scalar made here would cost an eager dispatch per call)
     x, J, P, dt, gap = _preintegrate_core(tp, ap, gp, b_a, b_g, noise, method, propagation, sample_period,
-                                          jnp.int32(t.shape[0] - 1))
+                                          np.int32(t.shape[0] - 1))
     return Preintegrated(
         alpha=x.alpha,
         beta=x.beta,
@@ -1214,7 +1215,7 @@ def _build(t, acc, gyr, b_a, b_g, noise, method, propagation, sample_period, kee
         covariance=P,
         b_a=b_a,
         b_g=b_g,
-        count=jnp.asarray(t.shape[0]),
+        count=np.asarray(t.shape[0]),
         max_gap=gap,
         noise=noise,
         samples=ImuSamples(t, acc, gyr) if keep_samples else None,
