@@ -61,10 +61,11 @@ class WindowConfig:
     max_observations: int | None = None
     max_iterations: int = 10  # LM iterations per window solve (at most)
     # relative decrease below which a window solve stops (Tolerances.ftol, Ceres's
-    # function_tolerance).  With first-order Cauchy weights LM converges linearly (the
-    # cost falls ~4x per iteration); below 1e-4 of F (~0.1 of a cost ~1000) the rest of
-    # the decrease moves the estimate by ~0.2 sigma at most.  Standard sequence, seeds 0-4:
-    # 4.8 iterations per solve instead of 10, ATE within 2 % (README)
+    # function_tolerance).  With first-order Cauchy weights LM converges linearly (each
+    # iteration's decrease 0.1-0.3 times the last); once one gains less than 1e-4 of F
+    # (~0.1 of a cost ~1000), ~0.03 is left: a Mahalanobis distance of ~0.25 sigma to the
+    # optimum.  Standard sequence, seeds 0-4: 4.8 iterations per solve instead of 10, ATE
+    # within 2 % (README)
     ftol: float = 1e-4
     vis_sqrt_info: float = 460.0 / 1.5  # focal / 1.5 px, as VINS-Mono
     kernel: object = _robust.Cauchy(1.0)
