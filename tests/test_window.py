@@ -188,7 +188,7 @@ def test_solution_is_stationary_point_of_plain_cost(full_window):
     assert np.max(np.abs(g1)) <= 1e-6 * np.max(np.abs(g0)), (np.max(np.abs(g1)), np.max(np.abs(g0)))
 
 
-def test_the_estimator_stops_its_solves_at_ftol_and_leaves_little_of_the_decrease(seq, full_window):
+def test_the_estimator_stops_its_solves_at_ftol_and_leaves_little_of_the_decrease(full_window):
     """``WindowConfig.ftol`` ends a window solve when an iteration lowers the cost by less
     than ``ftol·F``.  The estimator's solves stop that way, before ``max_iterations``; and
     from a perturbed start, what such a solve leaves of the decrease to the tight optimum is
@@ -267,7 +267,7 @@ def test_margin_second_new_prior_is_the_schur_complement_of_the_prior(which, req
     prior.  Oracle: jax.jacfwd of the prior residual at the estimate (not the analytic
     prior Jacobian), H = JᵀJ, b = −Jᵀr, frame F−2 eliminated with numpy's pinv, the other
     frames moved down one slot.  In ``dropping_window`` the prior has no information on
-    that frame (its columns are moved, without an eigendecomposition).  The frames are
+    that frame (the projection then only moves its columns).  The frames are
     moved off the prior's linearization point first (~0.05 rad), so that re-linearizing
     the prior matters."""
     est = request.getfixturevalue(which)
