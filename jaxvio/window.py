@@ -426,9 +426,8 @@ class SlidingWindowEstimator:
             self.obs_mask[s, k] = True
 
     def _camera_poses(self):
-        """``(R_wc, p_wc)`` of every slot."""
-        R, p = camera_from_body(self.poses, self.T_bc)  # one batched pass over the slots
-        return list(zip(R, p))
+        """``(R_wc (F, 3, 3), p_wc (F, 3))`` of every slot, in one batched pass."""
+        return camera_from_body(self.poses, self.T_bc)
 
     def _triangulate_new(self):
         T_wc = None
@@ -438,18 +437,18 @@ class SlidingWindowEstimator:
                 continue
             rays = np.concatenate([self.obs_uv[s, frames], np.ones((frames.size, 1))], axis=1)
             if T_wc is None:
-                T_wc = self._camera_poses()
+                R_wc, p_wc = T_wc = self._camera_poses()
             # parallax between the first and last ray, rotated into a common frame
-            a, b = T_wc[frames[0]][0] @ rays[0], T_wc[frames[-1]][0] @ rays[-1]
+            a, b = R_wc[frames[0]] @ rays[0], R_wc[frames[-1]] @ rays[-1]
             ang = np.arccos(np.clip(a @ b / np.linalg.norm(a) / np.linalg.norm(b), -1, 1))
             if ang < self.cfg.min_parallax:
                 continue
             if frames.size < self.cfg.min_views:
                 continue
             while True:
-                X = triangulate([T_wc[j] for j in frames], self.obs_uv[s, frames])
+                X = triangulate(list(zip(R_wc[frames], p_wc[frames])), self.obs_uv[s, frames])
                 # the point must lie in front of every camera and reproject within the gate
-                Xcs = np.array([T_wc[j][0].T @ (X - T_wc[j][1]) for j in frames])
+                Xcs = np.array([R_wc[j].T @ (X - p_wc[j]) for j in frames])
                 with np.errstate(all="ignore"):  # a point at depth 0 is rejected below
                     err = np.linalg.norm(Xcs[:, :2] / Xcs[:, 2:3] - self.obs_uv[s, frames], axis=1)
                 if (self.cfg.outlier_chi2 is None or frames.size <= self.cfg.min_views
@@ -614,9 +613,8 @@ class SlidingWindowEstimator:
         act = self.lm_active[slots]
         if act.any():
             s, n = slots[act], new[act]
-            R0, p0 = T_wc[old]
-            R1 = np.stack([T_wc[j][0] for j in range(self.F)])[n]
-            p1 = np.stack([T_wc[j][1] for j in range(self.F)])[n]
+            R_wc, p_wc = T_wc
+            R0, p0, R1, p1 = R_wc[old], p_wc[old], R_wc[n], p_wc[n]
             f_c0 = np.concatenate([self.obs_uv[s, old], np.ones((s.size, 1))], axis=1) / self.inv_depth[s, None]
             Xc = np.einsum("kji,kj->ki", R1, f_c0 @ R0.T + p0 - p1)  # R1ᵀ (R0 f + p0 − p1)
             ok = (self.cfg.min_depth < Xc[:, 2]) & (Xc[:, 2] < self.cfg.max_depth)
