@@ -37,6 +37,13 @@ def full_window(seq):
     return run(seq, CFG.frames + 3)
 
 
+def frames_moved(est, x, scale, seed):
+    """``x`` with every frame moved by a random tangent step of ``scale`` (landmarks kept)."""
+    dx = np.zeros(FRAME_DIM * est.F + est.M)
+    dx[: FRAME_DIM * est.F] = scale * np.random.default_rng(seed).normal(size=FRAME_DIM * est.F)
+    return WindowProblem().retract(x, jnp.asarray(dx))
+
+
 def stacked_residual(prob, x, d):
     def f(dx):
         xx = prob.retract(x, dx)
@@ -55,9 +62,7 @@ def test_assembly_equals_autodiff_normal_equations(full_window, offset):
     x, d = est.state(), est.window_data()
     prob = WindowProblem(kernel=robust.L2())
     if offset:
-        dx = np.zeros(FRAME_DIM * est.F + est.M)
-        dx[: FRAME_DIM * est.F] = offset * np.random.default_rng(1).normal(size=FRAME_DIM * est.F)
-        x = prob.retract(x, jnp.asarray(dx))
+        x = frames_moved(est, x, offset, seed=1)
     n = FRAME_DIM * est.F + est.M
     f = stacked_residual(prob, x, d)
     J = jax.jacfwd(f)(jnp.zeros(n))
@@ -76,10 +81,7 @@ def test_prior_jacobian_equals_jacfwd_away_from_linearization_point(full_window)
     """J₀·blockdiag(I, J_r⁻¹(φ_k), I) against jax.jacfwd, with rotations 0.3 rad off x_lin."""
     est = full_window
     x, d = est.state(), est.window_data()
-    rng = np.random.default_rng(0)
-    dx = np.zeros(FRAME_DIM * est.F + est.M)
-    dx[: FRAME_DIM * est.F] = 0.3 * rng.normal(size=FRAME_DIM * est.F)
-    x = WindowProblem().retract(x, jnp.asarray(dx))
+    x = frames_moved(est, x, 0.3, seed=0)
     prob = WindowProblem()
     n_p = FRAME_DIM * est.F
     J_ad = jax.jacfwd(lambda e: prob.prior_residual(prob.retract(x, jnp.concatenate([e, jnp.zeros(est.M)])), d))(
@@ -273,9 +275,7 @@ def test_margin_second_new_prior_is_the_schur_complement_of_the_prior(which, req
     est = request.getfixturevalue(which)
     x, d = est.state(), est.window_data()
     prob, F, m = est.problem, est.F, FRAME_DIM
-    dx = np.zeros(m * F + est.M)
-    dx[: m * F] = 0.05 * np.random.default_rng(2).normal(size=m * F)
-    x = prob.retract(x, jnp.asarray(dx))
+    x = frames_moved(est, x, 0.05, seed=2)
     c = F - 2
     assert est.n == F - 1 and np.abs(np.asarray(d.prior.J)).max() > 0  # slot c is the newest live frame
     on_c = np.abs(np.asarray(d.prior.J)[:, m * c: m * (c + 1)]).max()
