@@ -38,7 +38,7 @@ from .solver import Tolerances
 from .solver import lm as _lm
 from .solver import xla_options as _xla_options
 from .solver.damping import get as _strategy
-from .window import window_tolerances
+from .estimator import window_tolerances
 
 
 def stack(trees):
@@ -123,7 +123,7 @@ def solve_windows(problem: WindowProblem, xs: WindowState, ds: WindowData, max_i
                   per_device: str = "map", chunk: int | None | str = "auto"):
     """Solve B stacked windows (leading axis of every leaf) in one compiled call.
 
-    Same loop and options as :func:`jaxvio.window.solve_window`; returns a
+    Same loop and options as :func:`jaxvio.estimator.solve_window`; returns a
     :class:`jaxvio.solver.Result` whose leaves carry the batch axis.  ``check``
     validates every window (:func:`jaxvio.problem.check_window`) first.  Compiled once
     per (problem, capacity, B, max_iterations): new data of the same shapes reuses it.

@@ -16,7 +16,7 @@ def _progress(every_s: float = 5.0):
         if now - state["t"] >= every_s or i == n:
             state["t"] = now
             print(f"  frame {i}/{n}  t = {est.online[-1].t:5.2f} s  keyframes in window {est.n}  "
-                  f"landmarks {int(est.lm_active.sum())}", flush=True)
+                  f"landmarks {int(est.landmarks.active.sum())}", flush=True)
 
     return show
 
@@ -25,7 +25,7 @@ def _demo(args) -> int:
     from pathlib import Path
 
     from . import demo
-    from .window import WindowConfig
+    from .estimator import WindowConfig
 
     if not args.duration > 0:
         raise ValueError(f"--duration must be positive, got {args.duration}")
@@ -78,7 +78,7 @@ def _run(args) -> int:
 
     from . import demo, semireal
     from .datasets import euroc, sequence
-    from .window import WindowConfig
+    from .estimator import WindowConfig
 
     if args.duration is not None and not args.duration > 0:
         raise ValueError(f"--duration must be positive, got {args.duration}")

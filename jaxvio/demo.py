@@ -1,6 +1,6 @@
 """``jaxvio demo``: the sliding-window VIO on the built-in simulated sequence.
 
-Runs :class:`jaxvio.window.SlidingWindowEstimator` over the course's standard
+Runs :class:`jaxvio.estimator.SlidingWindowEstimator` over the course's standard
 sequence (``jaxvio.sim.simulate``, 20 s, default noise), IMU-only dead reckoning
 from the same start, and reports ATE / RPE against ground truth, the time per
 window solve after compilation, the compile time, and a plot.
@@ -16,7 +16,7 @@ import numpy as np
 from . import eval as _eval
 from . import imu as _imu
 from . import sim as _sim
-from .window import SlidingWindowEstimator, WindowConfig
+from .estimator import SlidingWindowEstimator, WindowConfig
 
 
 def dead_reckoning(seq, frames, pose0, sb0):
@@ -93,13 +93,14 @@ def timings(result) -> dict:
     the slowest later frame."""
     est = result["estimator"]
     ft = result["frame_times"]
-    st = np.array(est.solve_times)
+    st = np.array(est.diagnostics.solve_times)
     warm = st[est.F:] if st.size > est.F else (st[1:] if st.size > 1 else st)
     ft_warm = ft[est.F:] if ft.size > est.F else ft
     return dict(
         solve_median=float(np.median(warm)), solve_p90=float(np.percentile(warm, 90)),
         frame_median=float(np.median(ft_warm)), compile=float(st[0] - np.median(warm)),
-        slowest_later_frame=float(ft[1:].max(initial=0.0)), lm_iterations_median=float(np.median(est.solve_iterations)),
+        slowest_later_frame=float(ft[1:].max(initial=0.0)),
+        lm_iterations_median=float(np.median(est.diagnostics.iterations)),
         total=float(ft.sum()),
     )
 
@@ -123,8 +124,8 @@ def report(result, echo=print) -> None:
     ft = result["frame_times"]
     desc = result.get("description") or f"{result['span']:.0f} s simulated"
     echo(f"sequence: {desc}, {len(ft)} frames after the first; "
-         f"window: {est.F} keyframes, up to {est.M} landmarks; non-keyframes dropped: {est.n_dropped}; "
-         f"landmarks removed by the reprojection gate: {est.n_outliers_removed}")
+         f"window: {est.F} keyframes, up to {est.M} landmarks; non-keyframes dropped: {est.diagnostics.dropped}; "
+         f"landmarks removed by the reprojection gate: {est.diagnostics.landmarks_removed}")
     init = result.get("initialization", "first ground-truth state (pose, velocity, biases)")
     echo(f"initialization: {init}; alignment for ATE: 4-DoF "
          "(translation + yaw, the unobservable directions of VIO) and SE(3)")

@@ -240,7 +240,7 @@ def _sigmas(res, block, mags):
 
 
 def window_observability(est, *, typical: dict | None = None, null_tol: float = NULL_TOL) -> ObservabilityReport:
-    """Analyse the current window of a :class:`jaxvio.window.SlidingWindowEstimator`.
+    """Analyse the current window of a :class:`jaxvio.estimator.SlidingWindowEstimator`.
 
     ``typical`` overrides entries of :data:`TYPICAL`; ``null_tol`` is the eigenvalue
     threshold (relative to ``λ_max`` of ``Ĥ``) of a null direction: observed round-off
@@ -265,7 +265,7 @@ def window_observability(est, *, typical: dict | None = None, null_tol: float = 
     cached = {"prior_gram": None} if hasattr(data, "prior_gram") else {}  # J₀ᵀJ₀ cached for the solve
     H_win, act = (np.asarray(a) for a in _hessian(est.problem, x, dataclasses.replace(data, prior=zero, **cached)))
     H_all = np.asarray(_hessian(est.problem, x, data)[0])
-    lam = np.asarray(est.inv_depth)
+    lam = np.asarray(est.landmarks.inv_depth)
     has_info = act.any(axis=1)  # landmarks with at least one active visual factor
     idx = np.flatnonzero(np.concatenate([np.repeat(np.arange(F) < n, FRAME_DIM), has_info]))
     block = np.array([b for b in BLOCKS for _ in range(3)] * F + ["inverse_depth"] * M)[idx]
@@ -278,7 +278,7 @@ def window_observability(est, *, typical: dict | None = None, null_tol: float = 
     full = analyse(H_all[np.ix_(idx, idx)], t, np.zeros((idx.size, 0)), named, block, null_tol=null_tol)
     sigma_win, sigma = _sigmas(win, block, mags), _sigmas(full, block, mags)
 
-    pending = int(np.sum((est.lm_id >= 0) & ~est.lm_active))
+    pending = int(np.sum((est.landmarks.track >= 0) & ~est.landmarks.active))
     no_depth = bool(pending and not has_info.any())
     unobs = list(win["null_named"]) + [b for b in win["null_blocks"] if b not in win["null_named"]]
     if no_depth:
@@ -288,7 +288,7 @@ def window_observability(est, *, typical: dict | None = None, null_tol: float = 
         undetermined.append("inverse_depth")
     n_depth_bad = int(np.sum(full["sigma"][block == "inverse_depth"] > 1.0))
     touched = act.any(axis=0)
-    touched[np.unique(np.asarray(est.host)[has_info])] = True
+    touched[np.unique(np.asarray(est.landmarks.host)[has_info])] = True
     no_vision = tuple(int(k) for k in range(n) if not touched[k])
 
     units = dict(position="m", rotation="rad", velocity="m/s", acc_bias="m/s^2", gyro_bias="rad/s",

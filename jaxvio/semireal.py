@@ -29,7 +29,7 @@ Pipeline (:func:`prepare`, :func:`run_sequence`), on a
    ``T_wc = T_wb · T_bc`` with cam0's ``T_BS``; pinhole projection with cam0's
    ``fu, fv, cu, cv`` and resolution (distortion is not simulated: the observations
    are already on the normalized plane, as after undistortion).
-4. **Estimator.**  :class:`jaxvio.window.SlidingWindowEstimator` with the IMU noise of
+4. **Estimator.**  :class:`jaxvio.estimator.SlidingWindowEstimator` with the IMU noise of
    ``imu0/sensor.yaml``, initialized from the ground-truth state of the first frame;
    IMU-only dead reckoning from the same state; ATE (4-DoF and SE(3)) and RPE of the
    online estimate against the interpolated ground truth (:func:`jaxvio.demo.run_frames`).
@@ -98,7 +98,7 @@ from . import so3
 from .datasets.sequence import Features, Sequence
 from .eval import _qconj, _qmul, _qrotate
 from .imu_eval import _segment_samples
-from .window import WindowConfig
+from .estimator import WindowConfig
 
 __all__ = [
     "FeatureTracks",
@@ -623,7 +623,8 @@ def metrics(result, **settings) -> dict:
 
     sr, est = result["seq"], result["estimator"]
     src = sr.source
-    status = np.bincount(np.asarray(est.solve_status, dtype=np.int64)) if est.solve_status else np.zeros(0, np.int64)
+    log = est.diagnostics
+    status = np.bincount(np.asarray(log.status, dtype=np.int64)) if log.status else np.zeros(0, np.int64)
     cfg = {f.name: getattr(est.cfg, f.name) for f in dataclasses.fields(est.cfg)}
     return _jsonable(dict(
         sequence=dict(path=src.path, layout=src.layout, groundtruth=src.groundtruth.path, t0_ns=int(src.t0_ns),
@@ -637,7 +638,7 @@ def metrics(result, **settings) -> dict:
                             rpe=_rpe_dict(result["dr_rpe"])),
         bias=result["bias"],
         timings_s=_demo.timings(result),
-        estimator=dict(non_keyframes_dropped=est.n_dropped, landmarks_removed_by_gate=est.n_outliers_removed,
+        estimator=dict(non_keyframes_dropped=log.dropped, landmarks_removed_by_gate=log.landmarks_removed,
                        solve_status_counts={int(k): int(v) for k, v in enumerate(status) if v}),
         settings={**settings, "window": cfg},
     ))

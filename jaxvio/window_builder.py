@@ -3,7 +3,7 @@
 :func:`build_window` takes what a user or a benchmark has — initial states of the
 frames, the IMU samples (or preintegrations) between consecutive frames, the feature
 observations as flat arrays, and optionally the landmarks' world points — and returns
-the ``(WindowState, WindowData)`` pair that :func:`jaxvio.window.solve_window` and
+the ``(WindowState, WindowData)`` pair that :func:`jaxvio.estimator.solve_window` and
 :func:`jaxvio.batch.solve_windows` take::
 
     x, data = build_window(poses, speed_biases, imu_segments, (landmark_id, frame_index, uv),
@@ -15,7 +15,7 @@ Each landmark is hosted in the first frame that sees it; its inverse depth comes
 or, by default, from a linear triangulation over the frames' initial poses (a landmark
 seen only once, or that triangulates behind a camera, is left inactive and reported in
 ``WindowInfo``).  A first-frame prior fixes the gauge (position and yaw) and, as
-:meth:`jaxvio.window.SlidingWindowEstimator.initialize` does, holds tilt, velocity and
+:meth:`jaxvio.estimator.SlidingWindowEstimator.initialize` does, holds tilt, velocity and
 biases with the given sigmas.
 """
 
@@ -34,7 +34,7 @@ from .triangulation import camera_from_body, triangulate
 
 __all__ = ["build_window", "window_from_sequence", "WindowInfo", "DEFAULT_PRIOR_SIGMAS"]
 
-#: Sigmas of the default first-frame prior (those of :class:`jaxvio.window.WindowConfig`).
+#: Sigmas of the default first-frame prior (those of :class:`jaxvio.estimator.WindowConfig`).
 DEFAULT_PRIOR_SIGMAS = dict(position=1e-3, yaw=1e-3, tilt=1e-3, velocity=1e-2, acc_bias=0.1, gyro_bias=0.01)
 
 

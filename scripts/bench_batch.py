@@ -28,7 +28,7 @@ import numpy as np  # noqa: E402
 import jaxvio  # noqa: E402,F401
 from jaxvio import batch, plotting  # noqa: E402
 from jaxvio.problem import WindowProblem  # noqa: E402
-from jaxvio.window import solve_window, window_tolerances  # noqa: E402
+from jaxvio.estimator import solve_window, window_tolerances  # noqa: E402
 
 from bench_window import bench_window, timed  # noqa: E402
 

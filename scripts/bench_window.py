@@ -51,7 +51,7 @@ import numpy as np
 import jaxvio  # noqa: F401
 from jaxvio import sim
 from jaxvio.problem import WindowProblem, with_prior_gram
-from jaxvio.window import solve_window, window_tolerances
+from jaxvio.estimator import solve_window, window_tolerances
 from jaxvio.window_builder import window_from_sequence
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))  # scripts/gtsam_window.py

@@ -34,7 +34,7 @@ import numpy as np  # noqa: E402
 
 import jaxvio  # noqa: E402,F401
 from jaxvio import demo, robust, sim  # noqa: E402
-from jaxvio.window import WindowConfig  # noqa: E402
+from jaxvio.estimator import WindowConfig  # noqa: E402
 
 KERNELS = {"cauchy": robust.Cauchy(1.0), "huber": robust.Huber(1.0), "l2": robust.L2()}
 CHI2_95 = 5.99  # 95 % quantile of chi-square with 2 degrees of freedom
@@ -48,8 +48,8 @@ def run_one(seq, kernel: str, gate: str, base: WindowConfig = WindowConfig()) ->
     r = demo.run_frames(seq, list(range(len(seq.t_cam))), cfg)
     est = r["estimator"]
     summary = est.solve_summary()
-    return dict(ate=r["ate_4dof"].rmse, ate_max=r["ate_4dof"].max, removed=est.n_outliers_removed,
-                rejected=est.n_observations_rejected,
+    return dict(ate=r["ate_4dof"].rmse, ate_max=r["ate_4dof"].max, removed=est.diagnostics.landmarks_removed,
+                rejected=est.diagnostics.observations_rejected,
                 failed=summary["failed"], finite=bool(np.all(np.isfinite(r["estimate"]))),
                 wall=time.perf_counter() - t0)
 

@@ -40,7 +40,7 @@ import numpy as np  # noqa: E402
 import jaxvio  # noqa: E402,F401
 from jaxvio import semireal, so3  # noqa: E402
 from jaxvio.datasets import sequence  # noqa: E402
-from jaxvio.window import WindowConfig  # noqa: E402
+from jaxvio.estimator import WindowConfig  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 _log = jax.jit(jax.vmap(so3.log))
@@ -147,7 +147,7 @@ def main():
         t0 = time.perf_counter()
         r = semireal.run_sequence(seq, config=cfg, seed=a.seed, start=start)
         est = r["estimator"]
-        st = np.asarray(est.solve_times[est.F:])
+        st = np.asarray(est.diagnostics.solve_times[est.F:])
         where = start if isinstance(start, str) else f"{r['seq'].t_cam[0]:.2f} s"
         row = (f"| {name} | {Path(seq.groundtruth.path).name} | {where} | "
                f"{len(r['frames'])} | {r['span']:.1f} | {r['ate_4dof'].rmse:.4f} | {r['ate_se3'].rmse:.4f} | "

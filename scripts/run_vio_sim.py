@@ -22,7 +22,7 @@ import numpy as np  # noqa: E402
 
 import jaxvio  # noqa: E402,F401
 from jaxvio import demo  # noqa: E402
-from jaxvio.window import WindowConfig  # noqa: E402
+from jaxvio.estimator import WindowConfig  # noqa: E402
 
 
 def main():
@@ -46,7 +46,7 @@ def main():
         ates.append(ate)
         print(f"| {seed} | {ate:.4f} | {r['ate_se3'].rmse:.4f} | {r['rpe'].trans.rmse:.4f} | "
               f"{r['dr_ate_4dof'].rmse:.2f} | {r['dr_ate_4dof'].rmse / ate:.0f}x | "
-              f"{1e3 * np.median(est.solve_times[est.F:]):.1f} | {time.perf_counter() - t0:.0f} |", flush=True)
+              f"{1e3 * np.median(est.diagnostics.solve_times[est.F:]):.1f} | {time.perf_counter() - t0:.0f} |", flush=True)
     if len(ates) > 1:
         print(f"\nATE 4-DoF over {len(ates)} seeds: mean {np.mean(ates):.4f} m, min {np.min(ates):.4f}, "
               f"max {np.max(ates):.4f}")

@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 
 from jaxvio import sim, so3
-from jaxvio import window as _window
+from jaxvio.estimator import solve as _solve
 from jaxvio.solver import Status
-from jaxvio.window import SlidingWindowEstimator, WindowConfig
+from jaxvio.estimator import SlidingWindowEstimator, WindowConfig
 
 CFG = WindowConfig(window_size=6, max_landmarks=60, max_iterations=8)  # as tests/test_window.py: one compilation
 N_FRAMES = 36  # 1.2 s at 30 Hz
@@ -34,7 +34,7 @@ def run(seq, n_frames=N_FRAMES, frame=None, skip=()):
 
 
 def check_finite_and_close(est, seq, n_frames=N_FRAMES, tol=0.3):
-    assert all(np.all(np.isfinite(a)) for a in (est.poses, est.sbs, est.inv_depth, est.prior.J))
+    assert all(np.all(np.isfinite(a)) for a in (est.poses, est.sbs, est.landmarks.inv_depth, est.prior.J))
     assert est.solve_summary()["failed"] == 0
     err = np.linalg.norm(est.online[-1].pose[:3] - seq.body_poses[n_frames - 1, :3])
     assert err < tol, err
@@ -152,7 +152,7 @@ def test_observability_rejects_bad_options(standard):
 
 
 def test_failed_solve_keeps_the_previous_state(standard, monkeypatch):
-    real = _window._solve_window
+    real = _solve.compiled_solve
     calls = []
 
     def failing(problem, x, data, max_iterations, tol):
@@ -165,7 +165,7 @@ def test_failed_solve_keeps_the_previous_state(standard, monkeypatch):
             return dataclasses.replace(res, status=jnp.int32(Status.DAMPING_LIMIT))
         return res
 
-    monkeypatch.setattr(_window, "_solve_window", failing)
+    monkeypatch.setattr(_solve, "compiled_solve", failing)
     est = SlidingWindowEstimator(standard.imu_noise_model(), standard.T_bc, CFG, gravity=standard.gravity)
     est.initialize(standard.t_cam[0], standard.body_poses[0], standard.speed_bias(0))
     for j in range(1, 15):
@@ -182,6 +182,6 @@ def test_failed_solve_keeps_the_previous_state(standard, monkeypatch):
     s = est.solve_summary()
     assert s["solves"] == 14 and s["failed"] == 1 and s["NON_FINITE"] == 1 and s["DAMPING_LIMIT"] == 1
     assert s["converged"] + s.get("MAX_ITERATIONS", 0) == 12
-    assert all(np.all(np.isfinite(a)) for a in (est.poses, est.sbs, est.inv_depth))
+    assert all(np.all(np.isfinite(a)) for a in (est.poses, est.sbs, est.landmarks.inv_depth))
     err = np.linalg.norm(est.online[-1].pose[:3] - standard.body_poses[14, :3])
     assert err < 0.1, err

@@ -22,7 +22,7 @@ from jaxvio import imu, jacobian_suite, sim, so3
 from jaxvio.check import check_jacobian
 from jaxvio.manifold import POSE, SO3
 from jaxvio.solver import least_squares
-from jaxvio.window import SlidingWindowEstimator, WindowConfig, solve_window
+from jaxvio.estimator import SlidingWindowEstimator, WindowConfig, solve_window
 
 CFG = WindowConfig(window_size=6, max_landmarks=60, max_iterations=8)  # tests/test_window.py's capacity
 
@@ -145,10 +145,12 @@ def test_estimator_and_window_solve_are_bitwise_repeatable_in_one_process(seq):
     seq_snap = snapshot(seq)
     a, b = run(seq), run(seq)
     assert unchanged(seq, seq_snap)
-    for name in ("poses", "sbs", "inv_depth", "lm_active", "host", "obs_mask"):
+    for name in ("poses", "sbs"):
         assert np.array_equal(getattr(a, name), getattr(b, name)), name
-    assert a.solve_status == b.solve_status and a.solve_iterations == b.solve_iterations
-    assert a.cost_history == b.cost_history
+    for name in ("inv_depth", "active", "host", "seen"):
+        assert np.array_equal(getattr(a.landmarks, name), getattr(b.landmarks, name)), name
+    da, db = a.diagnostics, b.diagnostics
+    assert da.status == db.status and da.iterations == db.iterations and da.costs == db.costs
     assert bitwise_equal([o.pose for o in a.online], [o.pose for o in b.online])
 
     x, d = a.state(), a.window_data()

@@ -13,7 +13,7 @@ from jaxvio import robust, sim
 from jaxvio.problem import FRAME_DIM, WindowProblem
 from jaxvio.solver import Status
 from jaxvio.solver import factor_group as fg
-from jaxvio.window import solve_window, window_tolerances
+from jaxvio.estimator import solve_window, window_tolerances
 from jaxvio.window_builder import build_window
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "factor_groups.md"

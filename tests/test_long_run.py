@@ -32,11 +32,8 @@ import numpy as np
 import pytest
 
 from jaxvio import eval as _eval
-from jaxvio import imu as _imu
-from jaxvio import marginalization
 from jaxvio import sim
-from jaxvio import window as _window
-from jaxvio.window import SlidingWindowEstimator, WindowConfig
+from jaxvio.estimator import SlidingWindowEstimator, WindowConfig, compilation_counts
 
 CFG = WindowConfig(window_size=6, max_landmarks=60, max_iterations=8)
 DURATION = 600.0
@@ -52,17 +49,11 @@ def _rss_bytes():
         return None
 
 
-def _compiled():
-    kernels = dict(solve=_window._solve_window, marginalize=marginalization.marginalize_frame,
-                   errors=_window._visual_errors,
-                   preintegrate=_imu._preintegrate_core)
-    return {k: f._cache_size() for k, f in kernels.items()}
-
-
 def _buffers(est):
-    return dict(poses=est.poses.shape, sbs=est.sbs.shape, inv_depth=est.inv_depth.shape, obs_uv=est.obs_uv.shape,
-                obs_mask=est.obs_mask.shape, segments=len(est.segments), pres=len(est.pres),
-                sqrt_infos=len(est.sqrt_infos), prior_J=np.shape(est.prior.J), lm_id=est.lm_id.shape)
+    lms = est.landmarks
+    return dict(poses=est.poses.shape, sbs=est.sbs.shape, inv_depth=lms.inv_depth.shape, obs_uv=lms.uv.shape,
+                obs_mask=lms.seen.shape, segments=len(est.imu.segments), pres=len(est.imu.pres),
+                sqrt_infos=len(est.imu.sqrt_infos), prior_J=np.shape(est.prior.J), lm_id=lms.track.shape)
 
 
 @pytest.mark.slow
@@ -79,12 +70,12 @@ def test_ten_minutes_without_recompilation_or_memory_growth():
             est.add_frame(seq.t_cam[j], seq.imu_segment(seq.t_cam[j - 1], seq.t_cam[j]), *seq.frame(j))
             if j == WARMUP:
                 gc.collect()
-                compiled, buffers = _compiled(), _buffers(est)
+                compiled, buffers = compilation_counts(), _buffers(est)
                 py_mem, rss = tracemalloc.get_traced_memory()[0], _rss_bytes()
                 live = len(jax.live_arrays())
                 t_warm = time.perf_counter()
             if j > WARMUP and j % 500 == 0:
-                assert _compiled() == compiled, (j, _compiled(), compiled)
+                assert compilation_counts() == compiled, (j, compilation_counts(), compiled)
                 assert np.all(np.isfinite(est.poses)) and np.all(np.isfinite(est.sbs)), j
         gc.collect()
         py_growth = tracemalloc.get_traced_memory()[0] - py_mem
@@ -92,15 +83,15 @@ def test_ten_minutes_without_recompilation_or_memory_growth():
         tracemalloc.stop()
     frames = n - 1 - WARMUP
     per_frame_ms = 1e3 * (time.perf_counter() - t_warm) / frames
-    assert _compiled() == compiled
-    assert _buffers(est) == buffers and len(est.slot_of) <= CFG.max_landmarks
+    assert compilation_counts() == compiled
+    assert _buffers(est) == buffers and len(est.landmarks.slot_of) <= CFG.max_landmarks
     assert len(jax.live_arrays()) <= live + 5, (len(jax.live_arrays()), live)
     assert py_growth < 2048 * frames, (py_growth / frames, "bytes per frame")
     rss_end = _rss_bytes()
     if rss is not None and rss_end is not None:
         assert rss_end - rss < 64 * 2**20, ((rss_end - rss) / 2**20, "MB")
     # outputs grow by one entry per frame, as they should
-    assert len(est.online) == n and len(est.solve_status) == n - 1
+    assert len(est.online) == n and len(est.diagnostics.status) == n - 1
     assert est.solve_summary()["failed"] == 0
     P = np.array([f.pose for f in est.online])
     assert np.all(np.isfinite(P))
@@ -154,16 +145,16 @@ def test_three_minutes_standing_still_without_recompilation():
     for j in range(1, n):
         est.add_frame(seq.t_cam[j], seq.imu_segment(seq.t_cam[j - 1], seq.t_cam[j]), *seq.frame(j))
         if j == warmup:
-            compiled = _compiled()
+            compiled = compilation_counts()
         if j > warmup:
-            assert max(len(s[0]) for s in est.segments if s is not None) <= longest, j
+            assert max(len(s[0]) for s in est.imu.segments if s is not None) <= longest, j
             if j % 100 == 0:
-                assert _compiled() == compiled, (j, _compiled(), compiled)
-    assert _compiled() == compiled
-    assert est.n_dropped > 0.9 * (n - warmup)  # at rest: (nearly) every frame dropped
-    assert est.lm_active.sum() >= 0.8 * CFG.max_landmarks  # depths kept by the frames with parallax
+                assert compilation_counts() == compiled, (j, compilation_counts(), compiled)
+    assert compilation_counts() == compiled
+    assert est.diagnostics.dropped > 0.9 * (n - warmup)  # at rest: (nearly) every frame dropped
+    assert est.landmarks.active.sum() >= 0.8 * CFG.max_landmarks  # depths kept by the frames with parallax
     P = np.array([f.pose for f in est.online])
     err = np.linalg.norm(P[warmup:, :3] - gt[warmup:, :3], axis=1)
     print(f"\n3 min at rest: position error max {err.max():.3f} m, final {err[-1]:.3f} m, compiled {compiled}, "
-          f"active landmarks {int(est.lm_active.sum())}, summary {est.solve_summary()}")
+          f"active landmarks {int(est.landmarks.active.sum())}, summary {est.solve_summary()}")
     assert err.max() < 0.5, err.max()

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from jaxvio import demo, robust, sim
-from jaxvio.window import WindowConfig
+from jaxvio.estimator import WindowConfig
 
 CFG = WindowConfig(window_size=6, max_landmarks=60, max_iterations=8)
 CHI2_95 = 5.99  # 95 % quantile of chi-square with 2 degrees of freedom
@@ -56,4 +56,4 @@ def test_cauchy_with_chi2_gate_survives_30_percent_outliers_and_l2_does_not():
     # measured: 0.056 m clean, 0.079 m (1.4x) with 30 % outliers; L2 1.7 m (Huber: 0.043 / 0.073 m)
     assert a30 < 2.0 * a0, (a0, a30)
     assert l30 > 10.0 * a30, (l30, a30)
-    assert est.n_observations_rejected > 0
+    assert est.diagnostics.observations_rejected > 0

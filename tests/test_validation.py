@@ -30,7 +30,7 @@ from jaxvio.datasets import bal, euroc, nist
 from jaxvio.manifold import EUCLIDEAN, POSE, SO3
 from jaxvio.solver import least_squares
 from jaxvio.validate import QuaternionNormWarning
-from jaxvio.window import SlidingWindowEstimator, WindowConfig, solve_window
+from jaxvio.estimator import SlidingWindowEstimator, WindowConfig, solve_window
 
 DOC = Path(__file__).resolve().parent.parent / "docs" / "validation.md"
 CFG = WindowConfig(window_size=6, max_landmarks=60, max_iterations=8)  # the capacity of tests/test_window.py

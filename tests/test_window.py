@@ -11,8 +11,7 @@ from jaxvio import robust, sim
 from jaxvio.problem import FRAME_DIM, Prior, WindowProblem, with_prior_gram
 from jaxvio.solver import Status
 from jaxvio.marginalization import marginalize_frame, marginalize_oldest
-from jaxvio.window import (SlidingWindowEstimator, WindowConfig, _solve_window, solve_window,
-                           window_tolerances)
+from jaxvio.estimator import SlidingWindowEstimator, WindowConfig, compilation_counts, solve_window, window_tolerances
 
 CFG = WindowConfig(window_size=6, max_landmarks=60, max_iterations=8)
 
@@ -196,10 +195,10 @@ def test_the_estimator_stops_its_solves_at_ftol_and_leaves_little_of_the_decreas
     from a perturbed start, what such a solve leaves of the decrease to the tight optimum is
     below ``ftol·F`` (LM converges linearly here, each iteration taking most of the rest)."""
     est = full_window
-    st, summary = np.asarray(est.solve_status), est.solve_summary()
+    st, summary = np.asarray(est.diagnostics.status), est.solve_summary()
     # (the first solves, of one or two frames, end on the step test)
     assert summary["converged"] >= 0.8 * st.size and np.mean(st == Status.CONVERGED_RELATIVE_DECREASE) >= 0.5, summary
-    assert np.mean(est.solve_iterations) < CFG.max_iterations - 1, est.solve_iterations
+    assert np.mean(est.diagnostics.iterations) < CFG.max_iterations - 1, est.diagnostics.iterations
     x0, d = est.state(), est.window_data()
     noise = np.random.default_rng(0).normal(size=x0.inv_depth.shape)
     x1 = dataclasses.replace(x0, inv_depth=x0.inv_depth * (1.0 + 0.05 * noise))  # depths off by 5 %
@@ -307,11 +306,11 @@ def test_margin_second_new_prior_is_the_schur_complement_of_the_prior(which, req
 
 
 def test_one_compilation_over_a_moving_window(seq):
-    before = _solve_window._cache_size()
+    before = compilation_counts()["solve"]
     run(seq, CFG.frames + 6)
-    mid = _solve_window._cache_size()
+    mid = compilation_counts()["solve"]
     run(seq, CFG.frames + 10, start=2)
-    assert _solve_window._cache_size() == mid and mid - before <= 1
+    assert compilation_counts()["solve"] == mid and mid - before <= 1
 
 
 def test_window_without_visual_factors_stays_finite(seq):
@@ -347,12 +346,12 @@ def test_margin_second_new_drops_non_keyframes(seq):
     last = CFG.frames + 4
     est = run(seq, last, dataclasses.replace(CFG, keyframe_parallax=1.0))
     gt = np.asarray(seq.body_poses)
-    assert est.n_dropped == last - CFG.frames + 1  # frames 6 … last−1 each filled the window
+    assert est.diagnostics.dropped == last - CFG.frames + 1  # frames 6 … last−1 each filled the window
     assert est.n == CFG.frames - 1
     # the oldest frames stay, the joined IMU segment spans the dropped frames
     np.testing.assert_allclose(est.times[: CFG.frames - 3], seq.t_cam[: CFG.frames - 3])
     c = est.n - 2
-    np.testing.assert_allclose(float(est.pres[c].dt), est.times[c + 1] - est.times[c], rtol=1e-12)
+    np.testing.assert_allclose(float(est.imu.pres[c].dt), est.times[c + 1] - est.times[c], rtol=1e-12)
     assert np.all(np.isfinite(est.poses)) and np.all(np.isfinite(est.prior.J))
     err = np.linalg.norm(est.online[-1].pose[:3] - gt[last - 1, :3])
     assert err < 0.1, err
@@ -366,14 +365,14 @@ def test_an_imu_factor_longer_than_max_imu_span_is_left_out(seq):
     est = run(seq, last, dataclasses.replace(CFG, keyframe_parallax=1.0, max_imu_span=0.1))
     gt = np.asarray(seq.body_poses)
     F, n = est.F, est.n
-    assert est.n_dropped == last - CFG.frames + 1 and n == F - 1
+    assert est.diagnostics.dropped == last - CFG.frames + 1 and n == F - 1
     gap = n - 2  # the link from the oldest kept frames to the newest
-    assert est.pres[gap] is None and est.segments[gap] is None
+    assert est.imu.pres[gap] is None and est.imu.segments[gap] is None
     mask = np.asarray(est.window_data().imu_mask)
     np.testing.assert_array_equal(mask, np.arange(F - 1) < gap)
     # the factors before the gap are the original 1/30 s intervals
     for k in range(gap):
-        np.testing.assert_allclose(float(est.pres[k].dt), est.times[k + 1] - est.times[k], rtol=1e-12)
+        np.testing.assert_allclose(float(est.imu.pres[k].dt), est.times[k + 1] - est.times[k], rtol=1e-12)
     assert est.last_status is not None and not Status(int(est.last_status)).name.startswith("NON_FINITE")
     err = np.linalg.norm(est.online[-1].pose[:3] - gt[last - 1, :3])
     assert err < 0.1, err
@@ -417,12 +416,12 @@ def test_landmark_ids_are_validated_and_new_ids_start_tracks(seq):
         est.add_frame(seq.t_cam[4], seg, np.r_[ids[:-1], ids[0]], uv)
     with pytest.raises(ValueError, match="integer"):
         est.add_frame(seq.t_cam[4], seg, ids.astype(float), uv)
-    n_tracks = int((est.lm_id >= 0).sum())
+    n_tracks = int((est.landmarks.track >= 0).sum())
     new = ids.max() + 1000  # an id never seen: a new, not yet triangulated track
     est.add_frame(seq.t_cam[4], seg, np.r_[ids, new], np.vstack([uv, [0.01, 0.02]]))
-    s = est.slot_of[int(new)]
-    assert est.lm_id[s] == new and not est.lm_active[s] and (est.lm_id >= 0).sum() == n_tracks + 1
-    assert np.all(np.isfinite(est.poses)) and np.all(np.isfinite(est.inv_depth))
+    s = est.landmarks.slot_of[int(new)]
+    assert est.landmarks.track[s] == new and not est.landmarks.active[s] and (est.landmarks.track >= 0).sum() == n_tracks + 1
+    assert np.all(np.isfinite(est.poses)) and np.all(np.isfinite(est.landmarks.inv_depth))
 
 
 @pytest.mark.parametrize("kwargs, match", [
