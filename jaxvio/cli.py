@@ -115,9 +115,10 @@ def _run(args) -> int:
                          sensors=args.sensors, command="jaxvio run", wall_s=wall)
     with open(out / "metrics.json", "w", encoding="utf-8") as f:
         json.dump(m, f, indent=1)
+    demo.write_frames(r, out / "frames.csv")
     plot = demo.plot(r, out / "trajectory.png")
     print(f"written: {out / 'trajectory_tum.txt'} (TUM, evo-compatible; ground truth at the same stamps in "
-          f"{out / 'groundtruth_tum.txt'}), {out / 'metrics.json'}, {plot}")
+          f"{out / 'groundtruth_tum.txt'}), {out / 'metrics.json'}, {out / 'frames.csv'} (per frame), {plot}")
     print(f"done in {time.perf_counter() - t0:.1f} s")
     return 0
 

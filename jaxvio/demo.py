@@ -86,6 +86,18 @@ def run_simulated(*, duration: float = 20.0, keyframe_every: int = 1, config: Wi
     return out
 
 
+def write_frames(result, path) -> None:
+    """One CSV row per processed frame (every frame after the first): its time ``t`` [s],
+    the wall time of its ``add_frame`` call ``frame_time`` [s], and the estimator's
+    per-frame diagnostics (:meth:`jaxvio.estimator.Diagnostics.per_frame`: status,
+    iterations, initial and final cost, solve time, active landmarks, keyframe decision)."""
+    seq, frames = result["seq"], result["frames"]
+    cols = dict(t=np.asarray(seq.t_cam)[frames[1:]], frame_time=result["frame_times"],
+                **result["estimator"].diagnostics.per_frame())
+    np.savetxt(path, np.column_stack([np.asarray(v, np.float64) for v in cols.values()]), delimiter=",",
+               header=",".join(cols), comments="", fmt="%.12g")
+
+
 def timings(result) -> dict:
     """Solve and frame times [s] of a run: medians and 90th percentiles after compilation
     (after the first full window: solve, marginalization and frame drop compiled; short

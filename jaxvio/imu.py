@@ -927,14 +927,42 @@ def _unpack(arrays, spec):
     return {name: None if sh is None else by_shape[sh][i] for name, sh, i in entries}
 
 
-def _propagate(t, acc, gyr, b_a, b_g, noise, method, propagation, sample_period, n_steps):
-    """Midpoint preintegration with block-structured J and P, on structure-of-arrays data.
+def _flat(st, J, P, E):
+    """The recursion's state as one flat dict of arrays (a pytree, ``None`` for an absent block)."""
+    d = {"s_" + k: v for k, v in zip(_STATE_NAMES, st)}
+    for pre, tree in (("J_", J), ("P_", P), ("E_", E)):
+        d.update({pre + k: v for k, v in tree.items()})
+    return d
 
-    ``t`` (K+1, *B), ``acc``, ``gyr`` (K+1, 3, *B), ``b_a``, ``b_g`` (3, *B); ``n_steps``
-    (*B) integers or ``None`` (all K intervals).  Returns a dict of ``alpha``, ``q``,
-    ``beta`` (·, *B), ``jacobian``, ``covariance`` (15, 15, *B), ``dt``, ``max_gap`` (*B).
-    """
-    batch = t.shape[1:]
+
+def _unflat(d):
+    st = tuple(d["s_" + k] for k in _STATE_NAMES)
+    J, P, E = ({k[2:]: v for k, v in d.items() if k.startswith(pre)} for pre in ("J_", "P_", "E_"))
+    return st, J, P, E
+
+
+_STATE_NAMES = ("qw", "qv", "alpha", "beta", "R", "at")
+
+
+def _start(acc0, b_a, method):
+    """The recursion's state before the first step: identity deltas, ``J`` of the identity,
+    ``P = 0``, no pending sample noise.  ``acc0`` (3, *B) the first accelerometer sample."""
+    batch = b_a.shape[1:]
+    z3 = jnp.zeros((3, 3) + batch)
+    zs = jnp.zeros(batch)
+    zv = jnp.zeros((3,) + batch)
+    I3 = jnp.broadcast_to(_eye3(zs), (3, 3) + batch)
+    state0 = (jnp.ones(batch), zv, zv, zv, I3, acc0 - b_a)  # qw, qv, α, β, R_k, R_k â_k
+    J0 = dict(tt=None if method == "exact" else I3, tg=z3, vt=z3, va=z3, vg=z3, pt=z3, pv=zs, pa=z3, pg=z3)
+    P0 = dict(pp=z3, pt=z3, vp=z3, pa=z3, pg=z3, tt=z3, vt=z3, tg=z3, vv=z3, va=z3, vg=z3, a=zs, g=zs)
+    E0 = dict(pg=z3, tg=z3, vg=z3, dt=zs)
+    return _flat(state0, J0, P0, E0)
+
+
+def _steps(carry, t, acc, gyr, per, b_a, b_g, noise, method, propagation, n_steps):
+    """Run the recursion from ``carry`` over the K intervals of ``t`` (K+1, *B) (the first
+    ``n_steps`` (*B) of them, or all with ``None``): one ``lax.scan``.  ``per`` (K+1, *B)
+    the sample periods.  Returns the state after the last step."""
     K = t.shape[0] - 1
     dts = t[1:] - t[:-1]
     d0 = dts.reshape(-1)[0]
@@ -943,33 +971,11 @@ def _propagate(t, acc, gyr, b_a, b_g, noise, method, propagation, sample_period,
     def mat(x):
         return x / one
 
-    per = _sample_periods(dts, sample_period)
     correlated = propagation == "correlated"
-    z3 = jnp.zeros((3, 3) + batch)
-    zs = jnp.zeros(batch)
-    zv = jnp.zeros((3,) + batch)
-    I3 = jnp.broadcast_to(_eye3(zs), (3, 3) + batch)
-    state0 = (jnp.ones(batch), zv, zv, zv, I3, acc[0] - b_a)  # qw, qv, α, β, R_k, R_k â_k
-    J0 = dict(tt=None if method == "exact" else I3, tg=z3, vt=z3, va=z3, vg=z3, pt=z3, pv=zs, pa=z3, pg=z3)
-    P0 = dict(pp=z3, pt=z3, vp=z3, pa=z3, pg=z3, tt=z3, vt=z3, tg=z3, vv=z3, va=z3, vg=z3, a=zs, g=zs)
-    E0 = dict(pg=z3, tg=z3, vg=z3, dt=zs)
-
-    def flat(st, J, P, E):
-        d = {"s_" + k: v for k, v in zip(("qw", "qv", "alpha", "beta", "R", "at"), st)}
-        for pre, tree in (("J_", J), ("P_", P), ("E_", E)):
-            d.update({pre + k: v for k, v in tree.items()})
-        return d
-
-    def unflat(d):
-        st = tuple(d["s_" + k] for k in ("qw", "qv", "alpha", "beta", "R", "at"))
-        J, P, E = ({k[2:]: v for k, v in d.items() if k.startswith(pre)} for pre in ("J_", "P_", "E_"))
-        return st, J, P, E
-
-    packed0, spec = _pack(flat(state0, J0, P0, E0))
+    packed0, spec = _pack(carry)
 
     def body(packed, k):
-        carry = unflat(_unpack(packed, spec))
-        st, J, P, E = carry
+        st, J, P, E = _unflat(_unpack(packed, spec))
         qw, qv, alpha, beta, R0, at0 = st
         dt = _take(dts, k)
         h = 0.5 * dt
@@ -998,19 +1004,30 @@ def _propagate(t, acc, gyr, b_a, b_g, noise, method, propagation, sample_period,
             Pn = _add_noise(Pn, G, (h * h, h), va1, vg1)
             En = E
         new = ((qw1, qv1, alpha1, beta1, aux["R1"], aux["at1"]), Jn, Pn, En)
-        new_packed, _ = _pack(flat(*new))
+        new_packed, _ = _pack(_flat(*new))
         if n_steps is not None:
             ok = k < n_steps
             new_packed = tuple(jnp.where(ok, u_, v_) for u_, v_ in zip(new_packed, packed))
         return new_packed, None
 
     packed, _ = lax.scan(body, packed0, jnp.arange(K))
-    st, J, P, E = unflat(_unpack(packed, spec))
-    qw, qv, alpha, beta, RK, _ = st
-    last = jnp.full(batch, K) if n_steps is None else n_steps
-    if correlated:  # the last sample's noise, still pending
+    return _unpack(packed, spec)
+
+
+def _finish(carry, per_last, noise, method, propagation):
+    """The deltas, ``J`` (15×15) and ``P`` (15×15) from the recursion's final state;
+    ``per_last`` (*B) the period of the segment's last sample (whose noise is still
+    pending in the correlated model)."""
+    (qw, qv, alpha, beta, RK, _), J, P, E = _unflat(carry)
+    batch = qw.shape
+    one = per_last / per_last  # exactly 1, but not a constant for XLA
+
+    def mat(x):
+        return x / one
+
+    if propagation == "correlated":  # the last sample's noise, still pending
         hp = 0.5 * E["dt"]
-        P = _add_noise(P, E, (hp * hp, hp), *noise._sample_scalars(_at(per, last)))
+        P = _add_noise(P, E, (hp * hp, hp), *noise._sample_scalars(per_last))
     # back to the right-perturbed θ (module docstring): θ rows and columns times R_Kᵀ
     T = lambda a: jnp.swapaxes(a, 0, 1)  # noqa: E731  (outside the loop)
     Jtt = T(RK) if J["tt"] is None else mat(_mTm(RK, J["tt"]))
@@ -1019,8 +1036,8 @@ def _propagate(t, acc, gyr, b_a, b_g, noise, method, propagation, sample_period,
     Ptt, Pvv, Ppp = (mat(0.5 * (x + T(x))) for x in (Ptt, P["vv"], P["pp"]))
     Pvt, Ppt, Ptg = mat(_mm(P["vt"], RK)), mat(_mm(P["pt"], RK)), mat(_mTm(RK, P["tg"]))
     Pvp, Ppa, Ppg, Pva, Pvg = P["vp"], P["pa"], P["pg"], P["va"], P["vg"]
-    zero = z3
-    eye = I3
+    zero = jnp.zeros((3, 3) + batch)
+    eye = jnp.broadcast_to(_eye3(jnp.zeros(batch)), (3, 3) + batch)
 
     def blocks(rows):
         return jnp.concatenate([jnp.concatenate(r, axis=1) for r in rows], axis=0)
@@ -1039,16 +1056,26 @@ def _propagate(t, acc, gyr, b_a, b_g, noise, method, propagation, sample_period,
         [T(Ppa), zero, T(Pva), eye * P["a"], zero],
         [T(Ppg), T(Ptg), T(Pvg), zero, eye * P["g"]],
     ])
+    return dict(alpha=alpha, q=jnp.concatenate([qw[None], qv]), beta=beta, jacobian=jac, covariance=cov)
+
+
+def _propagate(t, acc, gyr, b_a, b_g, noise, method, propagation, sample_period, n_steps):
+    """Midpoint preintegration with block-structured J and P, on structure-of-arrays data.
+
+    ``t`` (K+1, *B), ``acc``, ``gyr`` (K+1, 3, *B), ``b_a``, ``b_g`` (3, *B); ``n_steps``
+    (*B) integers or ``None`` (all K intervals).  Returns a dict of ``alpha``, ``q``,
+    ``beta`` (·, *B), ``jacobian``, ``covariance`` (15, 15, *B), ``dt``, ``max_gap`` (*B).
+    """
+    batch = t.shape[1:]
+    K = t.shape[0] - 1
+    dts = t[1:] - t[:-1]
+    per = _sample_periods(dts, sample_period)
+    carry = _steps(_start(acc[0], b_a, method), t, acc, gyr, per, b_a, b_g, noise, method, propagation, n_steps)
+    last = jnp.full(batch, K) if n_steps is None else n_steps
+    out = _finish(carry, _at(per, last), noise, method, propagation)
     valid = jnp.arange(K).reshape((K,) + (1,) * len(batch)) < last
-    return dict(
-        alpha=alpha,
-        q=jnp.concatenate([qw[None], qv]),
-        beta=beta,
-        jacobian=jac,
-        covariance=cov,
-        dt=_at(t, last) - t[0],
-        max_gap=jnp.max(jnp.where(valid, dts, 0.0), axis=0),
-    )
+    out.update(dt=_at(t, last) - t[0], max_gap=jnp.max(jnp.where(valid, dts, 0.0), axis=0))
+    return out
 
 
 @partial(jax.jit, static_argnames=("method", "propagation", "sample_period"))
@@ -1057,6 +1084,54 @@ def _preintegrate_core(t, acc, gyr, b_a, b_g, noise, method, propagation, sample
     r = _propagate(t, acc, gyr, b_a, b_g, noise, method, propagation, sample_period, n_steps)
     x = DeltaState(r["alpha"], r["q"], r["beta"], b_a, b_g)
     return x, r["jacobian"], r["covariance"], r["dt"], r["max_gap"]
+
+
+@partial(jax.jit, static_argnames=("method",))
+def _piece_start(acc0, b_a, method):
+    return _start(acc0, b_a, method)
+
+
+@partial(jax.jit, static_argnames=("method", "propagation"))
+def _piece_steps(carry, t, acc, gyr, per, b_a, b_g, noise, method, propagation, n_steps):
+    return _steps(carry, t, acc, gyr, per, b_a, b_g, noise, method, propagation, n_steps)
+
+
+@partial(jax.jit, static_argnames=("method", "propagation"))
+def _piece_finish(carry, per_last, b_a, b_g, noise, method, propagation):
+    r = _finish(carry, per_last, noise, method, propagation)
+    return DeltaState(r["alpha"], r["q"], r["beta"], b_a, b_g), r["jacobian"], r["covariance"]
+
+
+def _preintegrate_pieces(t, acc, gyr, b_a, b_g, noise, method, propagation, sample_period):
+    """A segment of more than :data:`MAX_PIECE` samples, in pieces of that many (the last
+    padded as :func:`_pad_samples` pads, its extra steps masked out); consecutive pieces
+    share their boundary sample.  The sample periods are those of the whole segment, so
+    the result is the one-piece recursion's, step for step."""
+    xp = np if all(isinstance(a, np.ndarray) for a in (t, acc, gyr)) else jnp
+    n, K = MAX_PIECE, t.shape[0] - 1
+    dts = t[1:] - t[:-1]
+    if sample_period is not None:
+        per = xp.full(K + 1, float(sample_period))
+    else:
+        per = 0.5 * (xp.concatenate([dts[:1], dts]) + xp.concatenate([dts, dts[-1:]]))
+    carry = _piece_start(acc[0], b_a, method=method)
+    for s in range(0, K, n - 1):
+        e = min(s + n - 1, K)  # the piece's last sample
+        tc, ac, gc, pc = t[s: e + 1], acc[s: e + 1], gyr[s: e + 1], per[s: e + 1]
+        if e - s + 1 < n:
+            tc, ac, gc = _pad(xp, tc, ac, gc, n - (e - s + 1))
+            pc = xp.concatenate([pc, xp.repeat(pc[-1:], n - pc.shape[0])])
+        carry = _piece_steps(carry, tc, ac, gc, pc, b_a, b_g, noise, method=method, propagation=propagation,
+                             n_steps=np.int32(e - s))
+    x, J, P = _piece_finish(carry, per[-1], b_a, b_g, noise, method=method, propagation=propagation)
+    return x, J, P, t[-1] - t[0], xp.max(dts)
+
+
+def compilation_counts() -> dict[str, int]:
+    """Programs compiled so far by :func:`preintegrate`: one per padded length (a power of
+    two, 16 to :data:`MAX_PIECE`) and option set (``preintegrate``), and those of the piece
+    kernel for longer segments (``preintegrate_piece``)."""
+    return dict(preintegrate=_preintegrate_core._cache_size(), preintegrate_piece=_piece_steps._cache_size())
 
 
 @jax.jit
@@ -1201,11 +1276,21 @@ def preintegrate(
     return _build(t, acc, gyr, b_a, b_g, noise, jacobian, propagation, sample_period, keep_samples)
 
 
+#: Samples per compiled piece of one segment.  A longer segment (a camera gap, or minutes
+#: at rest) is integrated piece by piece, the recursion's state carried from one to the
+#: next (:func:`_preintegrate_pieces`), so no length compiles more than the buckets up to
+#: this one and one piece kernel.  10 s at 200 Hz is one piece.
+MAX_PIECE = 2048
+
+
 def _build(t, acc, gyr, b_a, b_g, noise, method, propagation, sample_period, keep_samples):
-    tp, ap, gp = _pad_samples(t, acc, gyr)
-    # (numpy scalars: a jnp scalar made here would cost an eager dispatch per call)
-    x, J, P, dt, gap = _preintegrate_core(tp, ap, gp, b_a, b_g, noise, method, propagation, sample_period,
-                                          np.int32(t.shape[0] - 1))
+    if t.shape[0] > MAX_PIECE:
+        x, J, P, dt, gap = _preintegrate_pieces(t, acc, gyr, b_a, b_g, noise, method, propagation, sample_period)
+    else:
+        tp, ap, gp = _pad_samples(t, acc, gyr)
+        # (numpy scalars: a jnp scalar made here would cost an eager dispatch per call)
+        x, J, P, dt, gap = _preintegrate_core(tp, ap, gp, b_a, b_g, noise, method, propagation, sample_period,
+                                              np.int32(t.shape[0] - 1))
     return Preintegrated(
         alpha=x.alpha,
         beta=x.beta,

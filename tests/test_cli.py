@@ -110,6 +110,14 @@ def _check_run_outputs(out_dir, n_frames):
         assert key in m, key
     assert m["sequence"]["frames"] == n_frames
     assert (out_dir / "trajectory.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    with open(out_dir / "frames.csv") as f:
+        header = f.readline().strip().split(",")
+    rows = np.loadtxt(out_dir / "frames.csv", delimiter=",", skiprows=1, ndmin=2)
+    assert header[:3] == ["t", "frame_time", "status"] and "keyframe" in header and "active_landmarks" in header
+    assert rows.shape == (n_frames - 1, len(header))
+    col = dict(zip(header, rows.T))
+    assert np.all(np.diff(col["t"]) > 0) and np.all(col["frame_time"] >= col["solve_time"])
+    assert np.all(col["cost"] <= col["initial_cost"]) and set(np.unique(col["keyframe"])) <= {-1, 0, 1}
     return tum, m
 
 

@@ -122,3 +122,29 @@ def test_per_frame_diagnostics_say_what_each_frame_did(run):
     assert rows["active_landmarks"][-1] == est.landmarks.active.sum() and rows["active_landmarks"].max() > 0
     x, data = est.last_slide_input  # a slide takes the full window
     assert data.frame_mask.all() and x.poses.shape == (CFG.frames, 7)
+
+
+def test_more_tracks_than_slots_first_come_first_served():
+    """The drop policy for more tracks than ``max_landmarks``: ids take the free slots in the
+    order a frame lists them; the rest are ignored (no observation stored) until slots free
+    up, and an ignored id seen later starts its track then.  The estimator stays finite."""
+    seq = sim.simulate(duration=0.8, seed=0)  # ~300 landmarks, most of them seen in every frame
+    cfg = CFG  # (the capacity of the other estimator tests: compiled once)
+    est = SlidingWindowEstimator(seq.imu_noise_model(), seq.T_bc, cfg, gravity=seq.gravity)
+    est.initialize(seq.t_cam[0], seq.body_poses[0], seq.speed_bias(0))
+    ids, _ = seq.frame(1)
+    assert ids.size > 2 * cfg.max_landmarks
+    est.add_frame(seq.t_cam[1], seq.imu_segment(seq.t_cam[0], seq.t_cam[1]), *seq.frame(1))
+    lms = est.landmarks
+    assert sorted(lms.slot_of) == sorted(ids[: cfg.max_landmarks].tolist())
+    assert lms.seen[:, 1].sum() == cfg.max_landmarks
+    admitted = set(lms.slot_of)
+    for j in range(2, seq.n_frames):
+        est.add_frame(seq.t_cam[j], seq.imu_segment(seq.t_cam[j - 1], seq.t_cam[j]), *seq.frame(j))
+        live = lms.track[lms.live]
+        assert live.size <= cfg.max_landmarks and set(live.tolist()) == set(lms.slot_of)
+        admitted |= set(lms.slot_of)
+    assert len(admitted) > cfg.max_landmarks  # freed slots took ids that had been ignored
+    assert est.solve_summary()["failed"] == 0 and np.all(np.isfinite(est.poses))
+    err = np.linalg.norm(est.online[-1].pose[:3] - seq.body_poses[seq.n_frames - 1, :3])
+    assert err < 0.2, err

@@ -136,3 +136,38 @@ def test_segments_stack_for_vmap():
     r = jax.vmap(lambda p: imu.residual(pose, sb, pose, sb, p))(stacked)
     assert r.shape == (3, 15)
     np.testing.assert_allclose(r[1], imu.residual(pose, sb, pose, sb, pres[1]), atol=1e-15)
+
+
+FIELDS = ("alpha", "beta", "q", "dt", "jacobian", "covariance", "max_gap")
+
+
+@pytest.mark.parametrize("method, propagation, period", [("exact", "correlated", None),
+                                                         ("first_order", "independent", None),
+                                                         ("exact", "correlated", 0.005)])
+def test_a_segment_longer_than_a_piece_equals_the_one_piece_recursion(monkeypatch, method, propagation, period):
+    """Beyond ``MAX_PIECE`` samples a segment is integrated piece by piece; the pieces
+    carry the recursion's state (the correlated model's pending sample noise included)
+    and use the whole segment's sample periods, so they give the one-piece result.
+    Jittered sample times make every sample period differ."""
+    t = T + np.r_[0.0, np.random.default_rng(0).uniform(-1e-4, 1e-4, T.size - 2), 0.0]
+    kw = dict(jacobian=method, propagation=propagation, sample_period=period)
+    one = imu.preintegrate(t, ACC, GYR, BA, BG, NOISE, **kw)  # 201 samples: one piece
+    monkeypatch.setattr(imu, "MAX_PIECE", 64)  # pieces of 64 samples: 3 full, the last padded
+    pieces = imu.preintegrate(t, ACC, GYR, BA, BG, NOISE, **kw)
+    for f in FIELDS:
+        np.testing.assert_allclose(np.asarray(getattr(pieces, f)), np.asarray(getattr(one, f)), rtol=1e-12,
+                                   atol=1e-18, err_msg=f)
+    # also under jit (repropagate traces the same path), from JAX arrays
+    again = jax.jit(lambda b_a: imu.repropagate(pieces, b_a, BG).covariance)(jnp.asarray(BA))
+    np.testing.assert_allclose(np.asarray(again), np.asarray(one.covariance), rtol=1e-12, atol=1e-18)
+
+
+def test_longer_segments_compile_nothing_new(monkeypatch):
+    monkeypatch.setattr(imu, "MAX_PIECE", 64)
+    t = np.linspace(0.0, 3.0, 601)
+    acc, gyr = _samples(t)
+    imu.preintegrate(t[:150], acc[:150], gyr[:150], BA, BG, NOISE)
+    before = imu.compilation_counts()
+    for n in (100, 333, 601):  # 2, 6 and 10 pieces
+        imu.preintegrate(t[:n], acc[:n], gyr[:n], BA, BG, NOISE)
+    assert imu.compilation_counts() == before

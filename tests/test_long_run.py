@@ -32,6 +32,7 @@ import numpy as np
 import pytest
 
 from jaxvio import eval as _eval
+from jaxvio import imu as _imu
 from jaxvio import sim
 from jaxvio.estimator import SlidingWindowEstimator, WindowConfig, compilation_counts
 
@@ -158,3 +159,35 @@ def test_three_minutes_standing_still_without_recompilation():
     print(f"\n3 min at rest: position error max {err.max():.3f} m, final {err[-1]:.3f} m, compiled {compiled}, "
           f"active landmarks {int(est.landmarks.active.sum())}, summary {est.solve_summary()}")
     assert err.max() < 0.5, err.max()
+
+
+@pytest.mark.slow
+def test_camera_gaps_beyond_one_imu_piece_compile_nothing_new():
+    """At rest, the camera drops out for 11 s and later for 21 s: each gap's IMU interval
+    (2 200 and 4 200 samples) is longer than ``imu.MAX_PIECE`` and is integrated in pieces.
+    After the first gap nothing compiles again, and the state stays finite.
+
+    The estimate does not survive the gaps (nothing in jaxvio detects the failure and
+    re-initializes yet): at rest the newest frames' velocity drifts (~0.3 m/s at 24 s in
+    a longer run), so an 11 s prediction lands tens of metres off, too far for the Cauchy-weighted visual
+    factors to pull back.  Before the first gap the error is within 0.5 m."""
+    seq = sim.simulate(_standard_then_still(10.0, 12.0), duration=60.0, camera_rate=CAMERA_RATE, seed=0)
+    t_cam, gt = seq.t_cam, np.asarray(seq.body_poses)
+    gap = ((t_cam > 22.0) & (t_cam < 33.0)) | ((t_cam > 36.0) & (t_cam < 57.0))
+    frames = np.flatnonzero(~gap)
+    est = SlidingWindowEstimator(seq.imu_noise_model(), seq.T_bc, CFG, gravity=seq.gravity)
+    est.initialize(t_cam[0], gt[0], seq.speed_bias(0))
+    longest, compiled = 0, None
+    for a, b in zip(frames[:-1], frames[1:]):
+        seg = seq.imu_segment(t_cam[a], t_cam[b])
+        longest = max(longest, seg[0].size)
+        est.add_frame(t_cam[b], seg, *seq.frame(b))
+        if compiled is None and t_cam[b] > 35.0:  # after the first gap
+            compiled = compilation_counts()
+    assert longest > 2 * _imu.MAX_PIECE  # the second gap took 3 pieces
+    assert compilation_counts() == compiled, (compilation_counts(), compiled)
+    assert est.solve_summary()["failed"] == 0
+    assert all(np.all(np.isfinite(a)) for a in (est.poses, est.sbs, est.landmarks.inv_depth, est.prior.J))
+    P = np.array([f.pose for f in est.online])
+    err = np.linalg.norm(P[:, :3] - gt[frames, :3], axis=1)
+    assert np.all(np.isfinite(err)) and err[t_cam[frames] < 22.0].max() < 0.5

@@ -78,8 +78,9 @@ sqrt_information = jax.jit(_imu.sqrt_information)
 def compilation_counts() -> dict[str, int]:
     """How many programs each of the estimator's compiled kernels holds (one per input
     shape and static argument it was called with): ``solve``, ``marginalize``,
-    ``errors``, ``preintegrate`` and ``sqrt_information``.  After warm-up a run at fixed
-    capacity should add none; a growing count is a recompilation."""
+    ``errors``, ``sqrt_information``, and the preintegration's
+    (:func:`jaxvio.imu.compilation_counts`).  After warm-up a run at fixed capacity should
+    add none; a growing count is a recompilation."""
     kernels = dict(solve=compiled_solve, marginalize=_marginalization.marginalize_frame, errors=visual_errors,
-                   preintegrate=_imu._preintegrate_core, sqrt_information=sqrt_information)
-    return {name: f._cache_size() for name, f in kernels.items()}
+                   sqrt_information=sqrt_information)
+    return {**{name: f._cache_size() for name, f in kernels.items()}, **_imu.compilation_counts()}
