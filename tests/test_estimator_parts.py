@@ -72,6 +72,16 @@ def test_keyframe_test_is_the_mean_parallax_of_the_common_landmarks():
     assert is_keyframe(lms, 0, 1, None)
 
 
+def _rows_match_the_list(chain):
+    """The stacked rows hold each interval's preintegration (the placeholder where none)."""
+    pre, L, _ = chain.stacked(len(chain.pres) + 1)
+    for k, p in enumerate(chain.pres):
+        ref, ref_L = (chain.placeholder, np.eye(15)) if p is None else (p, chain.sqrt_infos[k])
+        np.testing.assert_array_equal(pre.covariance[k], ref.covariance)
+        np.testing.assert_array_equal(pre.alpha[k], ref.alpha)
+        np.testing.assert_array_equal(L[k], ref_L)
+
+
 def test_imu_intervals_join_slide_and_stack():
     seq = sim.simulate(duration=0.3, n_random_landmarks=5, seed=0)
     t = seq.t_cam[:4]
@@ -81,6 +91,7 @@ def test_imu_intervals_join_slide_and_stack():
         chain.integrate(k, seq.imu_segment(t[k], t[k + 1]), sb[k])
     pre, L, mask = chain.stacked(4)
     assert mask.tolist() == [True, True, True] and L.shape == (3, 15, 15)
+    _rows_match_the_list(chain)
     np.testing.assert_allclose(pre.dt, np.diff(t), rtol=1e-12)
     # joining intervals 1 and 2 equals preintegrating their samples in one go, the shared one once
     (t1, a1, g1), (t2, a2, g2) = chain.segments[1], chain.segments[2]
@@ -93,10 +104,19 @@ def test_imu_intervals_join_slide_and_stack():
                                    atol=1e-15, err_msg=name)
     np.testing.assert_allclose(chain.pres[1].covariance, np.asarray(whole.covariance), rtol=1e-10, atol=1e-18)
     assert chain.pres[2] is None and chain.stacked(3)[2].tolist() == [True, True, False]
-    chain.join(2, sb[1], keep=False)  # (interval 2 is empty now: nothing to join, no factor)
-    assert chain.pres[1] is None and chain.segments[1] is None
+    _rows_match_the_list(chain)
     chain.slide()
-    assert chain.pres[0] is None and len(chain.pres) == 3 and chain.stacked(3)[2].tolist() == [False, False, False]
+    assert chain.pres[0] is not None and chain.pres[1] is None and chain.pres[2] is None
+    _rows_match_the_list(chain)
+    chain.integrate(1, seq.imu_segment(t[3], seq.t_cam[4]), sb[3])
+    _rows_match_the_list(chain)
+    chain.join(1, sb[0], keep=True)  # intervals 0 and 1 join into 0
+    _rows_match_the_list(chain)
+    chain.join(1, sb[0], keep=False)  # interval 0 left without a factor
+    assert chain.pres[0] is None and chain.segments[0] is None
+    chain.slide()
+    assert len(chain.pres) == 3 and chain.stacked(3)[2].tolist() == [False, False, False]
+    _rows_match_the_list(chain)
 
 
 @pytest.fixture(scope="module")

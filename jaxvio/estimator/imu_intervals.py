@@ -28,13 +28,16 @@ def _as_numpy(pre):
 class ImuIntervals:
     """``segments[k]`` the samples ``(t, acc, gyr)`` of interval ``k``, ``pres[k]`` their
     :class:`jaxvio.imu.Preintegrated`, ``sqrt_infos[k]`` the 15×15 whitening of its
-    covariance (computed once per preintegration)."""
+    covariance (computed once per preintegration).  The same preintegrations and
+    whitenings are also kept stacked, one row per interval, for :meth:`stacked`."""
 
     noise: _imu.ImuNoise
     segments: list
     pres: list
     sqrt_infos: list
     placeholder: _imu.Preintegrated  # stands in for a missing factor (masked out)
+    rows: _imu.Preintegrated  # pres stacked (placeholder rows where None)
+    L_rows: np.ndarray  # (F − 1, 15, 15) sqrt_infos stacked (identity where None)
 
     @classmethod
     def empty(cls, frames: int, noise: _imu.ImuNoise) -> "ImuIntervals":
@@ -42,7 +45,12 @@ class ImuIntervals:
             np.array([0.0, 0.005]), np.tile([0.0, 0.0, 9.81], (2, 1)), np.zeros((2, 3)), np.zeros(3), np.zeros(3),
             noise, keep_samples=False))
         n = frames - 1
-        return cls(noise, [None] * n, [None] * n, [None] * n, placeholder)
+        rows = jax.tree_util.tree_map(lambda a: np.stack([a] * n), placeholder)
+        return cls(noise, [None] * n, [None] * n, [None] * n, placeholder, rows, np.tile(np.eye(FRAME_DIM), (n, 1, 1)))
+
+    def _set_row(self, k: int, pre, L) -> None:
+        jax.tree_util.tree_map(lambda rows, v: rows.__setitem__(k, v), self.rows, pre)
+        self.L_rows[k] = L
 
     def integrate(self, k: int, segment, speed_bias) -> _imu.Preintegrated:
         """Preintegrate ``segment`` at the biases of ``speed_bias = [v, b_a, b_g]``
@@ -52,10 +60,12 @@ class ImuIntervals:
         self.segments[k] = segment
         self.pres[k] = _as_numpy(pre)
         self.sqrt_infos[k] = np.asarray(sqrt_information(pre.covariance))
+        self._set_row(k, self.pres[k], self.sqrt_infos[k])
         return pre
 
     def clear(self, k: int) -> None:
         self.segments[k], self.pres[k], self.sqrt_infos[k] = None, None, None
+        self._set_row(k, self.placeholder, np.eye(FRAME_DIM))
 
     def repropagate(self, speed_biases, n: int, cfg: WindowConfig) -> None:
         """Integrate again each of the ``n − 1`` live intervals whose start frame's bias
@@ -88,13 +98,13 @@ class ImuIntervals:
         for buf in (self.segments, self.pres, self.sqrt_infos):
             buf.append(None)
             del buf[0]
+        jax.tree_util.tree_map(lambda rows: rows.__setitem__(slice(0, -1), rows[1:].copy()), self.rows)
+        self.L_rows[:-1] = self.L_rows[1:].copy()
+        self._set_row(len(self.pres) - 1, self.placeholder, np.eye(FRAME_DIM))
 
     def stacked(self, n: int):
         """``(pre, sqrt_info, mask)`` of every interval for the window's arrays: the
         preintegrations stacked leaf by leaf, ``(F − 1, 15, 15)`` whitening, and which
         intervals of the ``n`` live frames carry an IMU factor."""
-        pres = [p if p is not None else self.placeholder for p in self.pres]
-        stacked = jax.tree_util.tree_map(lambda *a: np.stack(a), *pres)
-        L = np.stack([L if L is not None else np.eye(FRAME_DIM) for L in self.sqrt_infos])
         mask = (np.arange(len(self.pres)) < n - 1) & np.array([p is not None for p in self.pres])
-        return stacked, L, mask
+        return jax.tree_util.tree_map(np.copy, self.rows), self.L_rows.copy(), mask

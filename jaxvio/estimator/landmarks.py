@@ -45,20 +45,20 @@ class Landmarks:
         return self.track >= 0
 
     def add(self, k: int, ids, uv) -> None:
-        """Store frame slot ``k``'s observations; an id not seen before takes the first free
-        slot, hosted in ``k``.  With every slot taken, new ids are ignored."""
-        for lid, u in zip(ids, uv):
-            s = self.slot_of.get(int(lid))
-            if s is None:
-                free = np.flatnonzero(self.track < 0)
-                if free.size == 0:
-                    continue
-                s = int(free[0])
-                self.slot_of[int(lid)] = s
-                self.track[s], self.active[s], self.host[s] = lid, False, k
-                self.seen[s] = False
-            self.uv[s, k] = u
-            self.seen[s, k] = True
+        """Store frame slot ``k``'s observations (``ids`` unique); ids not seen before take
+        the free slots in the order given, hosted in ``k``.  With every slot taken, the
+        remaining new ids are ignored."""
+        slots = np.fromiter((self.slot_of.get(int(i), -1) for i in ids), np.int64, len(ids))
+        new = np.flatnonzero(slots < 0)
+        free = np.flatnonzero(self.track < 0)[: new.size]
+        new = new[: free.size]
+        slots[new] = free
+        self.slot_of.update(zip(np.asarray(ids)[new].tolist(), free.tolist()))
+        self.track[free], self.active[free], self.host[free] = np.asarray(ids)[new], False, k
+        self.seen[free] = False
+        ok = slots >= 0
+        self.uv[slots[ok], k] = np.asarray(uv)[ok]
+        self.seen[slots[ok], k] = True
 
     def free(self, s: int) -> None:
         self.slot_of.pop(int(self.track[s]), None)
