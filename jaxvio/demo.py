@@ -16,7 +16,7 @@ import numpy as np
 from . import eval as _eval
 from . import imu as _imu
 from . import sim as _sim
-from .estimator import SlidingWindowEstimator, WindowConfig
+from .estimator import SlidingWindowEstimator, WindowConfig, compilation_counts
 
 
 def dead_reckoning(seq, frames, pose0, sb0):
@@ -49,11 +49,13 @@ def run_frames(seq, frames, config: WindowConfig = WindowConfig(), progress=None
     f0 = frames[0]
     est = SlidingWindowEstimator(seq.imu_noise_model(), seq.T_bc, config, gravity=seq.gravity)
     est.initialize(seq.t_cam[f0], gt[f0], seq.speed_bias(f0))
-    times = []
+    times, compiled, counts = [], [], compilation_counts()
     for n, (a, b) in enumerate(zip(frames[:-1], frames[1:])):
         t0 = time.perf_counter()
         est.add_frame(seq.t_cam[b], seq.imu_segment(seq.t_cam[a], seq.t_cam[b]), *seq.frame(b))
         times.append(time.perf_counter() - t0)
+        before, counts = counts, compilation_counts()
+        compiled.append(counts != before)  # this frame compiled a kernel
         if progress is not None:
             progress(n + 1, len(frames) - 1, est)
     P = np.array([f.pose for f in est.online])
@@ -64,7 +66,7 @@ def run_frames(seq, frames, config: WindowConfig = WindowConfig(), progress=None
     t = seq.t_cam[frames]
     return dict(
         seq=seq, frames=frames, estimate=P, reference=ref, dead_reckoning=dr, estimator=est,
-        frame_times=np.array(times), span=span,
+        frame_times=np.array(times), frame_compiled=np.array(compiled, bool), span=span,
         ate_se3=_eval.ate(P, ref, align="se3"), ate_4dof=_eval.ate(P, ref, align="4dof"),
         rpe_delta=delta,
         rpe=_eval.rpe(P, ref, delta=delta, unit="seconds", t=t),
@@ -90,10 +92,11 @@ def write_frames(result, path) -> None:
     """One CSV row per processed frame (every frame after the first): its time ``t`` [s],
     the wall time of its ``add_frame`` call ``frame_time`` [s], and the estimator's
     per-frame diagnostics (:meth:`jaxvio.estimator.Diagnostics.per_frame`: status,
-    iterations, initial and final cost, solve time, active landmarks, keyframe decision)."""
+    iterations, initial and final cost, solve time, active landmarks, keyframe decision),
+    and ``compiled``, 1 where the frame compiled a kernel."""
     seq, frames = result["seq"], result["frames"]
     cols = dict(t=np.asarray(seq.t_cam)[frames[1:]], frame_time=result["frame_times"],
-                **result["estimator"].diagnostics.per_frame())
+                **result["estimator"].diagnostics.per_frame(), compiled=result["frame_compiled"])
     np.savetxt(path, np.column_stack([np.asarray(v, np.float64) for v in cols.values()]), delimiter=",",
                header=",".join(cols), comments="", fmt="%.12g")
 
@@ -102,18 +105,30 @@ def timings(result) -> dict:
     """Solve and frame times [s] of a run: medians and 90th percentiles after compilation
     (after the first full window: solve, marginalization and frame drop compiled; short
     runs: after the first solve), the compile time (first solve minus a warm one) and
-    the slowest later frame."""
-    est = result["estimator"]
+    the slowest later frame.  Real time: the frames during which no kernel compiled
+    (``frame_compiled``, from :func:`jaxvio.estimator.compilation_counts`) took
+    ``after_compilation`` seconds for ``after_compilation_data`` seconds of data; their
+    ratio is ``realtime_factor`` (> 1: faster than real time); ``frame_median_quiet`` and
+    ``frame_p99`` are their median and 99th percentile."""
+    est, seq, frames = result["estimator"], result["seq"], result["frames"]
     ft = result["frame_times"]
     st = np.array(est.diagnostics.solve_times)
     warm = st[est.F:] if st.size > est.F else (st[1:] if st.size > 1 else st)
     ft_warm = ft[est.F:] if ft.size > est.F else ft
+    quiet = ~result.get("frame_compiled", np.zeros(ft.size, bool))
+    dt = np.diff(np.asarray(seq.t_cam)[frames])
+    busy, data = float(ft[quiet].sum()), float(dt[quiet].sum())
     return dict(
         solve_median=float(np.median(warm)), solve_p90=float(np.percentile(warm, 90)),
         frame_median=float(np.median(ft_warm)), compile=float(st[0] - np.median(warm)),
         slowest_later_frame=float(ft[1:].max(initial=0.0)),
         lm_iterations_median=float(np.median(est.diagnostics.iterations)),
         total=float(ft.sum()),
+        frames_compiling=int((~quiet).sum()), compiling=float(ft[~quiet].sum()),
+        frame_median_quiet=float(np.median(ft[quiet])) if quiet.any() else float("nan"),
+        frame_p99=float(np.percentile(ft[quiet], 99)) if quiet.any() else float("nan"),
+        after_compilation=busy, after_compilation_data=data,
+        realtime_factor=data / busy if busy > 0 else float("nan"),
     )
 
 
@@ -157,4 +172,11 @@ def report(result, echo=print) -> None:
          f"{1e3 * tm['frame_median']:.1f} ms")
     echo(f"compile time: window solve {tm['compile']:.1f} s (first solve minus a warm one); "
          f"slowest later frame {tm['slowest_later_frame']:.1f} s (first marginalization / frame drop; each new IMU "
-         f"segment length bucket compiles the preintegration once)")
+         f"segment length bucket compiles the preintegration once); {tm['frames_compiling']} frames compiled a "
+         f"kernel, {tm['compiling']:.1f} s in all")
+    if tm["frames_compiling"] == len(ft):
+        echo("after compilation: every frame compiled a kernel (too short a run to time without)")
+        return
+    echo(f"after compilation: the other {len(ft) - tm['frames_compiling']} frames took {tm['after_compilation']:.1f} s "
+         f"for {tm['after_compilation_data']:.1f} s of data, {tm['realtime_factor']:.2f}x real time; frame median "
+         f"{1e3 * tm['frame_median_quiet']:.1f} ms, 99th percentile {1e3 * tm['frame_p99']:.1f} ms")

@@ -1,4 +1,5 @@
 import json
+import re
 import os
 import shutil
 import subprocess
@@ -59,6 +60,13 @@ def test_demo_runs_vio_and_reports_accuracy_timing_and_plot(tmp_path):
     assert vio[1] <= 0.05, out  # ATE RMSE, 4-DoF alignment (measured 0.029 m)
     assert dr[1] >= 10 * vio[1]
     assert "window solve after compilation: median" in out and "compile time: window solve" in out
+    # real time over the frames that compiled nothing (a fresh process: the first frame compiles the solve)
+    m = re.search(r"after compilation: the other (\d+) frames took ([\d.]+) s for ([\d.]+) s of data, ([\d.]+)x real "
+                  r"time; frame median ([\d.]+) ms, 99th percentile ([\d.]+) ms", out)
+    assert m, out
+    n, busy, data, factor, med, p99 = int(m[1]), *(float(v) for v in m.groups()[1:])
+    assert 550 <= n < 600 and abs(data - n / 30.0) < 0.051 and abs(factor - data / busy) < 0.01 + 0.02 * factor
+    assert 0 < med <= p99
     plot = out.split("plot written to ")[1].split()[0]
     assert Path(plot).exists() and Path(plot).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
@@ -118,6 +126,7 @@ def _check_run_outputs(out_dir, n_frames):
     col = dict(zip(header, rows.T))
     assert np.all(np.diff(col["t"]) > 0) and np.all(col["frame_time"] >= col["solve_time"])
     assert np.all(col["cost"] <= col["initial_cost"]) and set(np.unique(col["keyframe"])) <= {-1, 0, 1}
+    assert col["compiled"][0] == 1 and set(np.unique(col["compiled"])) <= {0, 1}  # a fresh process
     return tum, m
 
 

@@ -148,7 +148,7 @@ class SlidingWindowEstimator:
 
     def window_data(self) -> WindowData:
         """The window's measurements as the compiled kernels take them (numpy copies)."""
-        return window_data(self)[0]
+        return _window_data(self)[0]
 
     def state(self) -> WindowState:
         """The window's variables ``x`` (device arrays)."""
@@ -171,7 +171,7 @@ class SlidingWindowEstimator:
         return self.diagnostics.summary()
 
     def _solve(self):
-        data, left_out = window_data(self)
+        data, left_out = _window_data(self)
         x0 = _numpy_state(self)
         self.last_solve_input, log = (x0, data), self.diagnostics
         log.observations_truncated += left_out
@@ -229,7 +229,7 @@ def _entries(data: WindowData):
     return data.obs_landmark[:n].astype(np.int64), data.obs_frame[:n].astype(np.int64)
 
 
-def window_data(est: SlidingWindowEstimator) -> tuple[WindowData, int]:
+def _window_data(est: SlidingWindowEstimator) -> tuple[WindowData, int]:
     """The estimator's window as :class:`jaxvio.problem.WindowData` (numpy copies; ``jit``
     moves them to the device), and how many observations were left out beyond ``K``."""
     F, K, lms = est.F, est.K, est.landmarks
