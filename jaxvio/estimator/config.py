@@ -19,7 +19,7 @@ class WindowConfig:
     # K: observation entries of one window solve (compacted list).  None: M·N, every landmark
     # seen in every frame but its host (the demo's windows fill ~90 % of that); beyond K the
     # observations of the highest landmark slots are left out of that solve (counted in
-    # n_observations_truncated)
+    # diagnostics.observations_truncated)
     max_observations: int | None = None
     max_iterations: int = 10  # LM iterations per window solve (at most)
     # relative decrease below which a window solve stops (Tolerances.ftol, Ceres's
