@@ -727,12 +727,13 @@ class Preintegrated:
 _PROPAGATIONS = ("correlated", "independent")
 
 
-def _sample_periods(dts, sample_period):
-    """Period ``Δt_k`` of each sample (K+1, *B): the mean of its adjacent intervals."""
+def _sample_periods(dts, sample_period, xp=jnp):
+    """Period ``Δt_k`` of each sample (K+1, *B): the mean of its adjacent intervals
+    (``xp``: the array module, ``jnp`` or numpy)."""
     if sample_period is not None:
-        return jnp.full((dts.shape[0] + 1,) + dts.shape[1:], float(sample_period))
-    left = jnp.concatenate([dts[:1], dts])
-    right = jnp.concatenate([dts, dts[-1:]])
+        return xp.full((dts.shape[0] + 1,) + dts.shape[1:], float(sample_period))
+    left = xp.concatenate([dts[:1], dts])
+    right = xp.concatenate([dts, dts[-1:]])
     return 0.5 * (left + right)
 
 
@@ -1110,10 +1111,7 @@ def _preintegrate_pieces(t, acc, gyr, b_a, b_g, noise, method, propagation, samp
     xp = np if all(isinstance(a, np.ndarray) for a in (t, acc, gyr)) else jnp
     n, K = MAX_PIECE, t.shape[0] - 1
     dts = t[1:] - t[:-1]
-    if sample_period is not None:
-        per = xp.full(K + 1, float(sample_period))
-    else:
-        per = 0.5 * (xp.concatenate([dts[:1], dts]) + xp.concatenate([dts, dts[-1:]]))
+    per = _sample_periods(dts, sample_period, xp)
     carry = _piece_start(acc[0], b_a, method=method)
     for s in range(0, K, n - 1):
         e = min(s + n - 1, K)  # the piece's last sample
