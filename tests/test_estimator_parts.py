@@ -9,6 +9,7 @@ from jaxvio.estimator import SlidingWindowEstimator, WindowConfig
 from jaxvio.estimator.imu_intervals import ImuIntervals
 from jaxvio.estimator.keyframes import MIN_COMMON, is_keyframe
 from jaxvio.estimator.landmarks import Landmarks
+from jaxvio.estimator.solve import sqrt_information  # (the compiled whitening the estimator uses)
 
 CFG = WindowConfig(window_size=6, max_landmarks=60, max_iterations=8)  # tests/test_window.py's capacity
 
@@ -73,10 +74,11 @@ def test_keyframe_test_is_the_mean_parallax_of_the_common_landmarks():
 
 
 def _rows_match_the_list(chain):
-    """The stacked rows hold each interval's preintegration (the placeholder where none)."""
+    """The stacked rows hold each interval's preintegration and the whitening of its
+    covariance (the placeholder and the identity where none)."""
     pre, L, _ = chain.stacked(len(chain.pres) + 1)
     for k, p in enumerate(chain.pres):
-        ref, ref_L = (chain.placeholder, np.eye(15)) if p is None else (p, chain.sqrt_infos[k])
+        ref, ref_L = (chain.placeholder, np.eye(15)) if p is None else (p, np.asarray(sqrt_information(p.covariance)))
         np.testing.assert_array_equal(pre.covariance[k], ref.covariance)
         np.testing.assert_array_equal(pre.alpha[k], ref.alpha)
         np.testing.assert_array_equal(L[k], ref_L)

@@ -27,17 +27,21 @@ def _as_numpy(pre):
 @dataclasses.dataclass
 class ImuIntervals:
     """``segments[k]`` the samples ``(t, acc, gyr)`` of interval ``k``, ``pres[k]`` their
-    :class:`jaxvio.imu.Preintegrated`, ``sqrt_infos[k]`` the 15×15 whitening of its
-    covariance (computed once per preintegration).  The same preintegrations and
-    whitenings are also kept stacked, one row per interval, for :meth:`stacked`."""
+    :class:`jaxvio.imu.Preintegrated`; ``L_rows[k]`` the 15×15 whitening of its covariance
+    (computed once per preintegration).  The preintegrations are also kept stacked, one
+    row per interval, for :meth:`stacked`."""
 
     noise: _imu.ImuNoise
     segments: list
     pres: list
-    sqrt_infos: list
     placeholder: _imu.Preintegrated  # stands in for a missing factor (masked out)
     rows: _imu.Preintegrated  # pres stacked (placeholder rows where None)
-    L_rows: np.ndarray  # (F − 1, 15, 15) sqrt_infos stacked (identity where None)
+    L_rows: np.ndarray  # (F − 1, 15, 15) whitening of each interval (identity where it has no factor)
+
+    @property
+    def sqrt_infos(self) -> list:
+        """``[L_rows[k]]``, ``None`` where interval ``k`` has no IMU factor."""
+        return [None if p is None else L for p, L in zip(self.pres, self.L_rows)]
 
     @classmethod
     def empty(cls, frames: int, noise: _imu.ImuNoise) -> "ImuIntervals":
@@ -46,7 +50,7 @@ class ImuIntervals:
             noise, keep_samples=False))
         n = frames - 1
         rows = jax.tree_util.tree_map(lambda a: np.stack([a] * n), placeholder)
-        return cls(noise, [None] * n, [None] * n, [None] * n, placeholder, rows, np.tile(np.eye(FRAME_DIM), (n, 1, 1)))
+        return cls(noise, [None] * n, [None] * n, placeholder, rows, np.tile(np.eye(FRAME_DIM), (n, 1, 1)))
 
     def _set_row(self, k: int, pre, L) -> None:
         jax.tree_util.tree_map(lambda rows, v: rows.__setitem__(k, v), self.rows, pre)
@@ -59,12 +63,11 @@ class ImuIntervals:
         pre = _imu.preintegrate(t, acc, gyr, speed_bias[3:6], speed_bias[6:9], self.noise)
         self.segments[k] = segment
         self.pres[k] = _as_numpy(pre)
-        self.sqrt_infos[k] = np.asarray(sqrt_information(pre.covariance))
-        self._set_row(k, self.pres[k], self.sqrt_infos[k])
+        self._set_row(k, self.pres[k], np.asarray(sqrt_information(pre.covariance)))
         return pre
 
     def clear(self, k: int) -> None:
-        self.segments[k], self.pres[k], self.sqrt_infos[k] = None, None, None
+        self.segments[k], self.pres[k] = None, None
         self._set_row(k, self.placeholder, np.eye(FRAME_DIM))
 
     def repropagate(self, speed_biases, n: int, cfg: WindowConfig) -> None:
@@ -95,7 +98,7 @@ class ImuIntervals:
 
     def slide(self) -> None:
         """Interval 0 leaves with frame slot 0; the others shift down by one."""
-        for buf in (self.segments, self.pres, self.sqrt_infos):
+        for buf in (self.segments, self.pres):
             buf.append(None)
             del buf[0]
         jax.tree_util.tree_map(lambda rows: rows.__setitem__(slice(0, -1), rows[1:].copy()), self.rows)
