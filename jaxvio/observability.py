@@ -278,7 +278,7 @@ def window_observability(est, *, typical: dict | None = None, null_tol: float = 
     full = analyse(H_all[np.ix_(idx, idx)], t, np.zeros((idx.size, 0)), named, block, null_tol=null_tol)
     sigma_win, sigma = _sigmas(win, block, mags), _sigmas(full, block, mags)
 
-    pending = int(np.sum((est.landmarks.track >= 0) & ~est.landmarks.active))
+    pending = int(np.sum(est.landmarks.live & ~est.landmarks.active))
     no_depth = bool(pending and not has_info.any())
     unobs = list(win["null_named"]) + [b for b in win["null_blocks"] if b not in win["null_named"]]
     if no_depth:
