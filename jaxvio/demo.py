@@ -115,7 +115,7 @@ def timings(result) -> dict:
     st = np.array(est.diagnostics.solve_times)
     warm = st[est.F:] if st.size > est.F else (st[1:] if st.size > 1 else st)
     ft_warm = ft[est.F:] if ft.size > est.F else ft
-    quiet = ~result.get("frame_compiled", np.zeros(ft.size, bool))
+    quiet = ~result["frame_compiled"]
     dt = np.diff(np.asarray(seq.t_cam)[frames])
     busy, data = float(ft[quiet].sum()), float(dt[quiet].sum())
     return dict(
