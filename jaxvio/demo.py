@@ -17,6 +17,7 @@ from . import eval as _eval
 from . import imu as _imu
 from . import sim as _sim
 from .estimator import SlidingWindowEstimator, WindowConfig, compilation_counts
+from .estimator import scan as _scan
 
 
 def dead_reckoning(seq, frames, pose0, sb0):
@@ -58,21 +59,55 @@ def run_frames(seq, frames, config: WindowConfig = WindowConfig(), progress=None
         compiled.append(counts != before)  # this frame compiled a kernel
         if progress is not None:
             progress(n + 1, len(frames) - 1, est)
-    P = np.array([f.pose for f in est.online])
-    ref = gt[frames]
+    return dict(trajectory_metrics(seq, frames, np.array([f.pose for f in est.online])), estimator=est,
+                frame_times=np.array(times), frame_compiled=np.array(compiled, bool))
+
+
+def trajectory_metrics(seq, frames, P) -> dict:
+    """ATE and RPE of the online estimate ``P`` (one pose per frame of ``frames``) against
+    the ground truth of ``seq``, and the same for IMU dead reckoning from the first frame."""
+    gt = np.asarray(seq.body_poses)
+    f0, ref = frames[0], gt[frames]
     dr = dead_reckoning(seq, frames, gt[f0], seq.speed_bias(f0))
     span = float(seq.t_cam[frames[-1]] - seq.t_cam[f0])
     delta = 1.0 if span >= 2.0 else round(span / 2.0, 3)  # RPE over 1 s; half the run when it is short
     t = seq.t_cam[frames]
     return dict(
-        seq=seq, frames=frames, estimate=P, reference=ref, dead_reckoning=dr, estimator=est,
-        frame_times=np.array(times), frame_compiled=np.array(compiled, bool), span=span,
+        seq=seq, frames=frames, estimate=P, reference=ref, dead_reckoning=dr, span=span,
         ate_se3=_eval.ate(P, ref, align="se3"), ate_4dof=_eval.ate(P, ref, align="4dof"),
         rpe_delta=delta,
         rpe=_eval.rpe(P, ref, delta=delta, unit="seconds", t=t),
         dr_ate_se3=_eval.ate(dr, ref, align="se3"), dr_ate_4dof=_eval.ate(dr, ref, align="4dof"),
         dr_rpe=_eval.rpe(dr, ref, delta=delta, unit="seconds", t=t),
     )
+
+
+def scan_inputs(seq, frames, spec, observations: int | None = None):
+    """``(params, state, stacked frames)`` of a compiled-step run (:mod:`jaxvio.estimator.scan`)
+    over the camera frames ``frames`` of ``seq``, from the ground-truth state of the first
+    (``observations``: the capacity per frame, see :func:`jaxvio.estimator.scan.stack_frames`)."""
+    gt, f0 = np.asarray(seq.body_poses), frames[0]
+    params, state = _scan.start(spec, seq.imu_noise_model(), seq.T_bc, seq.gravity, seq.t_cam[f0], gt[f0],
+                                seq.speed_bias(f0))
+    stacked = _scan.stack_frames(seq.t_cam[f0], [(seq.t_cam[b], seq.imu_segment(seq.t_cam[a], seq.t_cam[b]),
+                                                  *seq.frame(b)) for a, b in zip(frames[:-1], frames[1:])],
+                                 observations=observations)
+    return params, state, stacked
+
+
+def scan_batch_inputs(seqs, frames, spec):
+    """:func:`scan_inputs` of several sequences of the same shape (e.g. noise seeds),
+    stacked along a leading batch axis for :func:`jaxvio.estimator.scan.run_batch`, with
+    one observation capacity for all."""
+    P = _scan.round_capacity(max(len(q.frame(j)[0]) for q in seqs for j in frames[1:]))
+    runs = [scan_inputs(q, frames, spec, observations=P) for q in seqs]
+    return tuple(_scan.stack_runs([r[i] for r in runs]) for i in range(3))
+
+
+def online_estimate(seq, frames, outputs) -> np.ndarray:
+    """The online trajectory of a compiled-step run: the first frame's ground truth, then
+    each frame's pose after its solve (``outputs["pose"]``)."""
+    return np.concatenate([np.asarray(seq.body_poses)[frames[0]][None], np.asarray(outputs["pose"])])
 
 
 def run_simulated(*, duration: float = 20.0, keyframe_every: int = 1, config: WindowConfig = WindowConfig(),

@@ -960,10 +960,12 @@ def _start(acc0, b_a, method):
     return _flat(state0, J0, P0, E0)
 
 
-def _steps(carry, t, acc, gyr, per, b_a, b_g, noise, method, propagation, n_steps):
+def _steps(carry, t, acc, gyr, per, b_a, b_g, noise, method, propagation, n_steps, dynamic=False):
     """Run the recursion from ``carry`` over the K intervals of ``t`` (K+1, *B) (the first
     ``n_steps`` (*B) of them, or all with ``None``): one ``lax.scan``.  ``per`` (K+1, *B)
-    the sample periods.  Returns the state after the last step."""
+    the sample periods.  ``dynamic`` (one segment, ``n_steps`` a scalar): a loop of
+    ``n_steps`` iterations instead, so the cost is that of the samples, not of the
+    capacity.  Returns the state after the last step."""
     K = t.shape[0] - 1
     dts = t[1:] - t[:-1]
     d0 = dts.reshape(-1)[0]
@@ -1006,12 +1008,15 @@ def _steps(carry, t, acc, gyr, per, b_a, b_g, noise, method, propagation, n_step
             En = E
         new = ((qw1, qv1, alpha1, beta1, aux["R1"], aux["at1"]), Jn, Pn, En)
         new_packed, _ = _pack(_flat(*new))
-        if n_steps is not None:
+        if n_steps is not None and not dynamic:
             ok = k < n_steps
             new_packed = tuple(jnp.where(ok, u_, v_) for u_, v_ in zip(new_packed, packed))
         return new_packed, None
 
-    packed, _ = lax.scan(body, packed0, jnp.arange(K))
+    if dynamic:
+        packed = lax.fori_loop(0, n_steps, lambda k, p: body(p, k)[0], packed0)
+    else:
+        packed, _ = lax.scan(body, packed0, jnp.arange(K))
     return _unpack(packed, spec)
 
 
@@ -1060,18 +1065,20 @@ def _finish(carry, per_last, noise, method, propagation):
     return dict(alpha=alpha, q=jnp.concatenate([qw[None], qv]), beta=beta, jacobian=jac, covariance=cov)
 
 
-def _propagate(t, acc, gyr, b_a, b_g, noise, method, propagation, sample_period, n_steps):
+def _propagate(t, acc, gyr, b_a, b_g, noise, method, propagation, sample_period, n_steps, dynamic=False):
     """Midpoint preintegration with block-structured J and P, on structure-of-arrays data.
 
     ``t`` (K+1, *B), ``acc``, ``gyr`` (K+1, 3, *B), ``b_a``, ``b_g`` (3, *B); ``n_steps``
-    (*B) integers or ``None`` (all K intervals).  Returns a dict of ``alpha``, ``q``,
-    ``beta`` (·, *B), ``jacobian``, ``covariance`` (15, 15, *B), ``dt``, ``max_gap`` (*B).
+    (*B) integers or ``None`` (all K intervals); ``dynamic``: see :func:`_steps`.  Returns
+    a dict of ``alpha``, ``q``, ``beta`` (·, *B), ``jacobian``, ``covariance``
+    (15, 15, *B), ``dt``, ``max_gap`` (*B).
     """
     batch = t.shape[1:]
     K = t.shape[0] - 1
     dts = t[1:] - t[:-1]
     per = _sample_periods(dts, sample_period)
-    carry = _steps(_start(acc[0], b_a, method), t, acc, gyr, per, b_a, b_g, noise, method, propagation, n_steps)
+    carry = _steps(_start(acc[0], b_a, method), t, acc, gyr, per, b_a, b_g, noise, method, propagation, n_steps,
+                   dynamic)
     last = jnp.full(batch, K) if n_steps is None else n_steps
     out = _finish(carry, _at(per, last), noise, method, propagation)
     valid = jnp.arange(K).reshape((K,) + (1,) * len(batch)) < last
@@ -1306,6 +1313,32 @@ def _build(t, acc, gyr, b_a, b_g, noise, method, propagation, sample_period, kee
         propagation=propagation,
         sample_period=sample_period,
     )
+
+
+def preintegrate_masked(t, acc, gyr, count, b_a, b_g, noise: ImuNoise, *, jacobian: str = "exact",
+                        propagation: Optional[str] = None, sample_period: Optional[float] = None) -> Preintegrated:
+    """:func:`preintegrate` of the first ``count`` samples of fixed-capacity buffers
+    ``t`` (S,), ``acc``, ``gyr`` (S, 3), for use inside ``jit`` (the estimator's compiled
+    step, :mod:`jaxvio.estimator.step`).  ``count`` (2 ≤ count ≤ S) may be traced: the
+    recursion is a loop of ``count − 1`` steps, so a short segment in a long buffer costs
+    its own steps only.  Values are not checked (the caller validates at its boundary).
+    The result equals :func:`preintegrate` of ``t[:count]`` (without samples; ``count`` and
+    ``max_gap`` as arrays)."""
+    propagation, sample_period = _check_options(noise, jacobian, propagation, sample_period, None, "warn")
+    t, acc, gyr = (jnp.asarray(a, jnp.float64) for a in (t, acc, gyr))
+    i = jnp.arange(t.shape[0])
+    last = jnp.asarray(count, jnp.int32) - 1
+    inside = i <= last
+    # the samples beyond count continue the time grid with the last interval and repeat the
+    # last reading, as _pad does, so that the last sample's period is the unpadded one
+    step = t[last] - t[last - 1]
+    tp = jnp.where(inside, t, t[last] + step * (i - last))
+    ap, gp = (jnp.where(inside[:, None], a, a[last]) for a in (acc, gyr))
+    r = _propagate(tp, ap, gp, b_a, b_g, noise, jacobian, propagation, sample_period, last, dynamic=True)
+    return Preintegrated(alpha=r["alpha"], beta=r["beta"], q=r["q"], dt=r["dt"], jacobian=r["jacobian"],
+                         covariance=r["covariance"], b_a=jnp.asarray(b_a), b_g=jnp.asarray(b_g),
+                         count=jnp.asarray(count), max_gap=r["max_gap"], noise=noise, samples=None, method=jacobian,
+                         propagation=propagation, sample_period=sample_period)
 
 
 #: Segments per chunk in :func:`preintegrate_batch`: a chunk's working set (some hundred
@@ -1634,6 +1667,7 @@ __all__ = [
     "midpoint_step",
     "preintegrate",
     "preintegrate_batch",
+    "preintegrate_masked",
     "integrate",
     "correct",
     "repropagate",

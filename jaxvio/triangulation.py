@@ -1,4 +1,4 @@
-"""Host-side (numpy) camera frames and linear triangulation of one landmark.
+"""Camera frames from body poses (numpy or JAX) and linear triangulation of one landmark (numpy).
 
 The estimator's bookkeeping (triangulation, re-hosting) and the window constructor run
 these per landmark, where dispatching small JAX ops one by one would dominate.
@@ -6,6 +6,8 @@ these per landmark, where dispatching small JAX ops one by one would dominate.
 
 from __future__ import annotations
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 
 from . import mat3
@@ -14,20 +16,23 @@ __all__ = ["camera_from_body", "triangulate"]
 
 
 def camera_from_body(T_wb, T_bc):
-    """``(R_wc, p_wc)`` of ``T_wc = T_wb · T_bc`` as numpy arrays (poses ``[p, q_wxyz]``):
+    """``(R_wc, p_wc)`` of ``T_wc = T_wb · T_bc`` (poses ``[p, q_wxyz]``):
     ``R_wc = R_wb R_bc``, ``p_wc = R_wb p_bc + p_wb``.  ``T_wb`` may hold a batch of
-    poses, ``(..., 7)``; then ``R_wc`` is ``(..., 3, 3)`` and ``p_wc`` ``(..., 3)``."""
-    T_wb, T_bc = np.asarray(T_wb), np.asarray(T_bc)
-    R_wb = _rotation_matrices(T_wb[..., 3:])
-    R_bc = _rotation_matrices(T_bc[3:])
+    poses, ``(..., 7)``; then ``R_wc`` is ``(..., 3, 3)`` and ``p_wc`` ``(..., 3)``.
+    numpy arrays for numpy input; JAX arrays (traceable, for the compiled estimator step)
+    when either input is one."""
+    xp = jnp if any(isinstance(a, jax.Array) for a in (T_wb, T_bc)) else np
+    T_wb, T_bc = xp.asarray(T_wb), xp.asarray(T_bc)
+    R_wb = _rotation_matrices(T_wb[..., 3:], xp)
+    R_bc = _rotation_matrices(T_bc[3:], xp)
     return R_wb @ R_bc, R_wb @ T_bc[:3] + T_wb[..., :3]
 
 
-def _rotation_matrices(q):
+def _rotation_matrices(q, xp=np):
     """``(..., 3, 3)`` from ``(..., 4)`` unit quaternions (:func:`jaxvio.mat3.from_quaternion`
-    applied to the components, so one numpy pass serves the whole batch)."""
-    R = np.array(mat3.from_quaternion(np.moveaxis(q, -1, 0)))  # (3, 3, ...)
-    return np.moveaxis(R, (0, 1), (-2, -1))
+    applied to the components, so one pass serves the whole batch)."""
+    R = xp.array(mat3.from_quaternion(xp.moveaxis(q, -1, 0)))  # (3, 3, ...)
+    return xp.moveaxis(R, (0, 1), (-2, -1))
 
 
 def triangulate(cameras, uvs):

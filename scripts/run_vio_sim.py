@@ -1,6 +1,6 @@
 """Accuracy of the sliding-window VIO over several noise seeds of the standard sequence.
 
-    python scripts/run_vio_sim.py [--seeds 0 1 2 3 4] [--duration 20] [--iterations 10]
+    python scripts/run_vio_sim.py [--seeds 0 1 2 3 4] [--duration 20] [--iterations 10] [--batch]
 
 ``jaxvio demo`` runs seed 0; this script runs the same pipeline
 (``jaxvio.demo.run_simulated`` with the default ``WindowConfig``) for each seed and
@@ -8,6 +8,12 @@ prints one Markdown row per seed: ATE RMSE after 4-DoF and SE(3) alignment, RPE 
 1 s, IMU-only dead reckoning, the ratio, and the median window-solve time.  The
 estimate is the online one (each frame right after the solve that first included
 it), initialized from the first ground-truth state.
+
+``--batch`` runs all seeds in one compiled call instead: the estimator as one step
+function, ``lax.scan`` over the frames and ``vmap`` over the seeds
+(``jaxvio.estimator.scan.run_batch``); it makes the same decisions as the frame-by-frame
+estimator.  Its solve times are not measured one by one; the wall column is the batch's
+time divided by the number of seeds.
 """
 
 from __future__ import annotations
@@ -22,7 +28,21 @@ import numpy as np  # noqa: E402
 
 import jaxvio  # noqa: E402,F401
 from jaxvio import demo  # noqa: E402
-from jaxvio.estimator import WindowConfig  # noqa: E402
+from jaxvio import sim  # noqa: E402
+from jaxvio.estimator import StepSpec, WindowConfig  # noqa: E402
+from jaxvio.estimator import scan  # noqa: E402
+
+
+def _batched(seeds, duration, cfg):
+    """One ``run_batch`` over the seeds: ``[(metrics, wall per seed)]``."""
+    t0 = time.perf_counter()
+    seqs = [sim.simulate(duration=duration, seed=s) for s in seeds]
+    frames = list(range(len(seqs[0].t_cam)))
+    spec = StepSpec.create(cfg, seqs[0].imu_noise_model())
+    _, outs = scan.run_batch(spec, *demo.scan_batch_inputs(seqs, frames, spec))
+    wall = (time.perf_counter() - t0) / len(seeds)
+    return [(demo.trajectory_metrics(q, frames, demo.online_estimate(q, frames, {"pose": outs["pose"][b]})), wall)
+            for b, q in enumerate(seqs)]
 
 
 def main():
@@ -30,6 +50,7 @@ def main():
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
     ap.add_argument("--duration", type=float, default=20.0)
     ap.add_argument("--iterations", type=int, default=WindowConfig().max_iterations)
+    ap.add_argument("--batch", action="store_true", help="all seeds in one compiled call (lax.scan + vmap)")
     a = ap.parse_args()
     cfg = WindowConfig(max_iterations=a.iterations)
     print(f"standard sequence, {a.duration:g} s, default noise; window {cfg.window_size} + 1, "
@@ -38,15 +59,19 @@ def main():
           "solve median [ms] | wall [s] |")
     print("|---:|---:|---:|---:|---:|---:|---:|---:|")
     ates = []
+    batched = iter(_batched(a.seeds, a.duration, cfg)) if a.batch else None
     for seed in a.seeds:
         t0 = time.perf_counter()
-        r = demo.run_simulated(duration=a.duration, seed=seed, config=cfg)
-        est = r["estimator"]
+        if batched is None:
+            r = demo.run_simulated(duration=a.duration, seed=seed, config=cfg)
+            est = r["estimator"]
+            solve, wall = f"{1e3 * np.median(est.diagnostics.solve_times[est.F:]):.1f}", time.perf_counter() - t0
+        else:
+            (r, wall), solve = next(batched), "-"
         ate = r["ate_4dof"].rmse
         ates.append(ate)
         print(f"| {seed} | {ate:.4f} | {r['ate_se3'].rmse:.4f} | {r['rpe'].trans.rmse:.4f} | "
-              f"{r['dr_ate_4dof'].rmse:.2f} | {r['dr_ate_4dof'].rmse / ate:.0f}x | "
-              f"{1e3 * np.median(est.diagnostics.solve_times[est.F:]):.1f} | {time.perf_counter() - t0:.0f} |", flush=True)
+              f"{r['dr_ate_4dof'].rmse:.2f} | {r['dr_ate_4dof'].rmse / ate:.0f}x | {solve} | {wall:.0f} |", flush=True)
     if len(ates) > 1:
         print(f"\nATE 4-DoF over {len(ates)} seeds: mean {np.mean(ates):.4f} m, min {np.min(ates):.4f}, "
               f"max {np.max(ates):.4f}")

@@ -12,6 +12,15 @@
 * :mod:`~jaxvio.estimator.estimator`: :class:`SlidingWindowEstimator`, the class that
   drives them frame by frame.
 
+The same estimator as one pure compiled function, for ``lax.scan`` over a run and
+``vmap`` over runs:
+
+* :mod:`~jaxvio.estimator.step`: ``state, out = step(spec, params, state, frame)``;
+* :mod:`~jaxvio.estimator.slots` and :mod:`~jaxvio.estimator.imu_buffers`: the landmark
+  table and the IMU intervals as fixed-shape JAX arrays;
+* :mod:`~jaxvio.estimator.scan`: frames checked and stacked at the boundary, a run in
+  compiled chunks, a batch of runs in one call.
+
 The marginalization itself is :mod:`jaxvio.marginalization`, the problem it solves
 :class:`jaxvio.problem.WindowProblem`.
 """
@@ -20,6 +29,7 @@ from .config import WindowConfig
 from .diagnostics import Diagnostics
 from .estimator import FrameEstimate, SlidingWindowEstimator
 from .solve import compilation_counts, solve_failed, solve_window, window_tolerances
+from .step import StepSpec
 
-__all__ = ["Diagnostics", "FrameEstimate", "SlidingWindowEstimator", "WindowConfig", "compilation_counts",
-           "solve_failed", "solve_window", "window_tolerances"]
+__all__ = ["Diagnostics", "FrameEstimate", "SlidingWindowEstimator", "StepSpec", "WindowConfig",
+           "compilation_counts", "solve_failed", "solve_window", "window_tolerances"]
