@@ -25,7 +25,7 @@ def _assert_same_run(est, out, counters):
     np.testing.assert_array_equal(out["status"], pf["status"])
     np.testing.assert_array_equal(out["iterations"], pf["iterations"])
     np.testing.assert_array_equal(out["active_landmarks"], pf["active_landmarks"])
-    np.testing.assert_allclose(out["cost"], pf["cost"], rtol=1e-6)
+    np.testing.assert_allclose(out["cost"], pf["cost"], rtol=1e-6, atol=1e-12)  # (the first costs are ~1e-21)
     np.testing.assert_allclose(out["pose"], np.array([f.pose for f in est.online[1:]]), atol=1e-6)
     np.testing.assert_allclose(out["speed_bias"], np.array([f.speed_bias for f in est.online[1:]]), atol=1e-5)
     t_final, pose_final = out["final"][0], out["final"][1]
