@@ -13,7 +13,7 @@
   drives them frame by frame.
 
 The same estimator as one pure compiled function, for ``lax.scan`` over a run and
-``vmap`` over runs:
+batches of runs in one call:
 
 * :mod:`~jaxvio.estimator.step`: ``state, out = step(spec, params, state, frame)``;
 * :mod:`~jaxvio.estimator.slots` and :mod:`~jaxvio.estimator.imu_buffers`: the landmark

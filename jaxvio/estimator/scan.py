@@ -97,19 +97,25 @@ def _collect(outs, N: int, axis: int):
     return jax.tree_util.tree_map(lambda a: np.take(a, np.arange(N), axis=axis), cat)
 
 
+def _run_chunks(kernel, spec, params, state, frames: _step.Frame, chunk: int, axis: int, progress):
+    """``kernel(spec, params, state, chunk of frames)`` over the chunks of ``frames`` (the
+    frame axis ``axis``), the state carried; the outputs gathered, padding trimmed."""
+    _check_run(spec, frames, chunk)
+    N, outs = int(frames.t.shape[axis]), []
+    for i, fr in enumerate(_chunks(frames, chunk, axis)):
+        state, out = kernel(spec, params, state, fr)
+        outs.append(jax.device_get(out))
+        if progress is not None:
+            progress(min((i + 1) * chunk, N), N)
+    return state, _collect(outs, N, axis)
+
+
 def run(spec: _step.StepSpec, params, state, frames: _step.Frame, *, chunk: int = 50, progress=None):
     """Run the compiled step over ``frames`` (from :func:`stack_frames`), ``chunk`` frames
     per compiled ``lax.scan`` call (one compilation for the run); ``progress(done, total)``
     is called after each chunk.  Returns the final state and the per-frame outputs of
     :func:`~jaxvio.estimator.step.step` as numpy arrays, one row per frame."""
-    _check_run(spec, frames, chunk)
-    N, outs = int(frames.t.shape[0]), []
-    for i, fr in enumerate(_chunks(frames, chunk, 0)):
-        state, out = _step.run_chunk(spec, params, state, fr)
-        outs.append(jax.device_get(out))
-        if progress is not None:
-            progress(min((i + 1) * chunk, N), N)
-    return state, _collect(outs, N, 0)
+    return _run_chunks(_step.run_chunk, spec, params, state, frames, chunk, 0, progress)
 
 
 def run_batch(spec: _step.StepSpec, params, states, frames: _step.Frame, *, chunk: int = 50, progress=None):
@@ -117,14 +123,7 @@ def run_batch(spec: _step.StepSpec, params, states, frames: _step.Frame, *, chun
     (:func:`jaxvio.estimator.step.run_chunk_batch`): ``params``, ``states`` and ``frames``
     carry a leading batch axis (stack single runs' with :func:`stack_runs`); the outputs
     have shape ``(B, N, ...)``."""
-    _check_run(spec, frames, chunk)
-    N, outs = int(frames.t.shape[1]), []
-    for i, fr in enumerate(_chunks(frames, chunk, 1)):
-        states, out = _step.run_chunk_batch(spec, params, states, fr)
-        outs.append(jax.device_get(out))
-        if progress is not None:
-            progress(min((i + 1) * chunk, N), N)
-    return states, _collect(outs, N, 1)
+    return _run_chunks(_step.run_chunk_batch, spec, params, states, frames, chunk, 1, progress)
 
 
 def stack_runs(trees):

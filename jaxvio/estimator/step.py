@@ -1,8 +1,9 @@
 """The estimator as one pure, compiled function: ``state, out = step(spec, params, state, frame)``.
 
 Everything :meth:`SlidingWindowEstimator.add_frame` does, over fixed-capacity arrays
-and under ``jit``, so that a run is a ``lax.scan`` over frames (:func:`run`) and a batch
-of runs of the same shape is a ``vmap`` of it (:func:`run_batch`):
+and under ``jit``, so that a run is a ``lax.scan`` over frames (:func:`run_chunk`,
+:func:`jaxvio.estimator.scan.run`) and a batch of runs of the same shape one compiled
+call (:func:`run_chunk_batch`, :func:`jaxvio.estimator.scan.run_batch`):
 
 1. the new IMU interval is preintegrated at the newest bias estimate and predicts the
    new frame (seed eq. 32; :mod:`~jaxvio.estimator.imu_buffers`);
@@ -16,7 +17,7 @@ of runs of the same shape is a ``vmap`` of it (:func:`run_batch`):
    :func:`jaxvio.marginalization.marginalize_frame`.
 
 The rules and their parameters are those of :class:`WindowConfig`, the same as the
-Python estimator's; :func:`jaxvio.estimator.frames.stack_frames` builds the frames from
+Python estimator's; :func:`jaxvio.estimator.scan.stack_frames` builds the frames from
 a user's measurements, checking them at the boundary.
 """
 
