@@ -106,6 +106,11 @@ def test_stack_frames_refuses_bad_frames_naming_them():
         _scan.run(spec, params, state, stacked)
     with pytest.raises(ValueError, match="chunk must be a positive integer"):
         _scan.run(spec, params, state, stacked, chunk=0)
+    gt = np.asarray(seq.body_poses)
+    with pytest.raises(ValueError, match="noise must be a jaxvio.imu.ImuNoise"):
+        _scan.start(spec, (0.1, 0.01, 1e-3, 1e-4), seq.T_bc, seq.gravity, 0.0, gt[0], seq.speed_bias(0))
+    with pytest.raises(ValueError, match="T_bc quaternion"):
+        _scan.start(spec, seq.imu_noise_model(), np.zeros(7), seq.gravity, 0.0, gt[0], seq.speed_bias(0))
 
 
 @pytest.mark.slow

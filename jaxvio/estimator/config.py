@@ -8,6 +8,7 @@ import dataclasses
 import numpy as np
 
 from .. import robust as _robust
+from ..problem import first_frame_prior
 
 
 @dataclasses.dataclass(frozen=True)
@@ -109,3 +110,11 @@ def check_config(c: WindowConfig) -> None:
     if c.robust_mode not in _robust.MODES:
         raise ValueError(f"WindowConfig.robust_mode must be one of {_robust.MODES}, got {c.robust_mode!r}")
 
+
+
+def gauge_prior(c: WindowConfig, poses, speed_biases):
+    """The first frame's prior with the config's sigmas (:func:`jaxvio.problem.first_frame_prior`:
+    position (3), yaw (1), biases (6) of frame 0; tilt and velocity where set)."""
+    return first_frame_prior(c.frames, poses, speed_biases, position=c.prior_position_sigma, yaw=c.prior_yaw_sigma,
+                             tilt=c.prior_tilt_sigma, velocity=c.prior_velocity_sigma,
+                             acc_bias=c.prior_acc_bias_sigma, gyro_bias=c.prior_gyro_bias_sigma)

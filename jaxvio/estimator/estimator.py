@@ -34,12 +34,12 @@ from .. import marginalization as _marginalization
 from .. import observability as _observability
 from .. import pose as _pose
 from .. import validate as _validate
-from ..problem import FRAME_DIM, Prior, WindowData, WindowProblem, WindowState, first_frame_prior
+from ..problem import FRAME_DIM, Prior, WindowData, WindowProblem, WindowState
 from ..solver import Status
 from ..triangulation import camera_from_body
 from . import diagnostics as _diag
 from . import inputs as _inputs
-from .config import WindowConfig, check_config
+from .config import WindowConfig, check_config, gauge_prior
 from .gates import apply_gates
 from .imu_intervals import ImuIntervals
 from .keyframes import is_keyframe
@@ -82,13 +82,8 @@ class SlidingWindowEstimator:
     def __init__(self, noise, T_bc, config: WindowConfig = WindowConfig(), gravity=None):
         _validate.require_x64("SlidingWindowEstimator")
         check_config(config)
-        if not isinstance(noise, _imu.ImuNoise):
-            raise ValueError(f"noise must be a jaxvio.imu.ImuNoise (continuous-time densities), got "
-                             f"{type(noise).__name__}")
-        T_bc = _validate.as_float64_array(T_bc, "T_bc", (7,))
-        T_bc[3:] = _validate.unit_quaternions(T_bc[3:], "T_bc quaternion")
-        self.cfg, self.noise, self.T_bc = config, noise, T_bc
-        self.gravity = _validate.as_float64_array(_imu.G_W if gravity is None else gravity, "gravity", (3,))
+        self.noise, self.T_bc, self.gravity = _inputs.sensors(noise, T_bc, gravity)
+        self.cfg = config
         self.problem = WindowProblem(kernel=config.kernel, jacobians=config.jacobians, robust_mode=config.robust_mode)
         F, M = config.frames, config.max_landmarks
         self.F, self.M, self.K = F, M, config.observations
@@ -110,11 +105,7 @@ class SlidingWindowEstimator:
         argument and leaves the estimator unchanged."""
         t0, pose0, sb0 = _inputs.initial_state(t0, pose0, speed_bias0)
         self.poses[0], self.sbs[0], self.times[0], self.n = pose0, sb0, t0, 1
-        c = self.cfg  # gauge prior: position (3), yaw (1), biases (6) of frame 0; tilt, velocity
-        self.prior = first_frame_prior(self.F, self.poses, self.sbs, position=c.prior_position_sigma,
-                                       yaw=c.prior_yaw_sigma, tilt=c.prior_tilt_sigma,
-                                       velocity=c.prior_velocity_sigma, acc_bias=c.prior_acc_bias_sigma,
-                                       gyro_bias=c.prior_gyro_bias_sigma)
+        self.prior = gauge_prior(self.cfg, self.poses, self.sbs)
         self.online.append(FrameEstimate(t0, pose0.copy(), sb0.copy()))
 
     def add_frame(self, t, imu_samples, landmark_ids, uv):

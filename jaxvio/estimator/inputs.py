@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .. import imu as _imu
 from .. import validate as _validate
 
 
@@ -58,3 +59,16 @@ def initial_state(t0, pose0, speed_bias0):
     sb0 = _validate.as_float64_array(speed_bias0, "initialize: speed_bias0", (9,))
     pose0[3:] = _validate.unit_quaternions(pose0[3:], "initialize: pose0 quaternion", stacklevel=3)
     return t0, pose0, sb0
+
+
+def sensors(noise, T_bc, gravity):
+    """``(noise, T_bc, gravity)`` of an estimator, checked: an :class:`jaxvio.imu.ImuNoise`,
+    the camera-in-body pose (7,) with its quaternion normalized, gravity (3,) (``None``:
+    :data:`jaxvio.imu.G_W`)."""
+    if not isinstance(noise, _imu.ImuNoise):
+        raise ValueError(f"noise must be a jaxvio.imu.ImuNoise (continuous-time densities), got "
+                         f"{type(noise).__name__}")
+    T_bc = _validate.as_float64_array(T_bc, "T_bc", (7,))
+    T_bc[3:] = _validate.unit_quaternions(T_bc[3:], "T_bc quaternion")
+    gravity = _validate.as_float64_array(_imu.G_W if gravity is None else gravity, "gravity", (3,))
+    return noise, T_bc, gravity

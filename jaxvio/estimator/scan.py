@@ -10,7 +10,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .. import validate as _validate
 from . import inputs as _inputs
 from . import step as _step
 
@@ -55,12 +54,11 @@ def stack_frames(t_prev: float, frames, *, imu_samples: int | None = None,
 
 
 def start(spec: _step.StepSpec, noise, T_bc, gravity, t0, pose0, speed_bias0):
-    """``(params, state)`` of a run from a known first state, checked as
-    :meth:`SlidingWindowEstimator.initialize` checks it."""
+    """``(params, state)`` of a run from a known first state, checked as the estimator checks
+    its sensors and :meth:`SlidingWindowEstimator.initialize` its start (``gravity=None``:
+    :data:`jaxvio.imu.G_W`)."""
+    noise, T_bc, gravity = _inputs.sensors(noise, T_bc, gravity)
     t0, pose0, sb0 = _inputs.initial_state(t0, pose0, speed_bias0)
-    T_bc = _validate.as_float64_array(T_bc, "T_bc", (7,))
-    T_bc[3:] = _validate.unit_quaternions(T_bc[3:], "T_bc quaternion")
-    gravity = _validate.as_float64_array(gravity, "gravity", (3,))
     return _step.initial(spec, noise, T_bc, gravity, t0, pose0, sb0)
 
 

@@ -33,13 +33,13 @@ import numpy as np
 from .. import imu as _imu
 from .. import marginalization as _marginalization
 from .. import pose as _pose
-from ..problem import Prior, WindowData, WindowProblem, WindowState, first_frame_prior
+from ..problem import Prior, WindowData, WindowProblem, WindowState
 from ..solver import Status
 from ..solver import xla_options as _xla_options
 from ..triangulation import camera_from_body
 from . import imu_buffers as _imu_buf
 from . import slots as _slots
-from .config import WindowConfig, check_config
+from .config import WindowConfig, check_config, gauge_prior
 from .imu_intervals import ImuIntervals
 from .solve import compiled_solve, visual_errors, window_tolerances
 
@@ -128,9 +128,7 @@ def initial(spec: StepSpec, noise: _imu.ImuNoise, T_bc, gravity, t0: float, pose
     poses[0], sbs[0] = pose0, speed_bias0
     times = np.full(F, np.nan)
     times[0] = t0
-    prior = first_frame_prior(F, poses, sbs, position=c.prior_position_sigma, yaw=c.prior_yaw_sigma,
-                              tilt=c.prior_tilt_sigma, velocity=c.prior_velocity_sigma,
-                              acc_bias=c.prior_acc_bias_sigma, gyro_bias=c.prior_gyro_bias_sigma)
+    prior = gauge_prior(c, poses, sbs)
     placeholder = jax.tree_util.tree_map(jnp.asarray, ImuIntervals.empty(F, noise).placeholder)
     params = Params(noise, jnp.asarray(T_bc, jnp.float64), jnp.asarray(gravity, jnp.float64),
                     window_tolerances(ftol=c.ftol, tau=c.tau), placeholder)
