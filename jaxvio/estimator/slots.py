@@ -91,15 +91,21 @@ def _views_check(R_wc, p_wc, uv, views):
     return Xc, jnp.where(views, err, 0.0)
 
 
-def _triangulate_one(R_wc, p_wc, uv, views, cfg: WindowConfig):
-    """One pending track: ``(ok, host, inv_depth, views)`` (see :func:`triangulate`)."""
+def _ready(R_wc, uv, views, cfg: WindowConfig):
+    """Whether a pending track is tried: ``min_views`` views (at least 2) and
+    ``min_parallax`` between the rays of its first and last view."""
     F = views.shape[0]
     nv = views.sum()
     first, last = jnp.argmax(views), F - 1 - jnp.argmax(views[::-1])
     rays = jnp.concatenate([uv, jnp.ones((F, 1))], axis=1)
     a, b = R_wc[first] @ rays[first], R_wc[last] @ rays[last]
     parallax = jnp.arccos(jnp.clip(a @ b / jnp.linalg.norm(a) / jnp.linalg.norm(b), -1, 1))
-    go = (nv >= 2) & (parallax >= cfg.min_parallax) & (nv >= cfg.min_views)
+    return (nv >= 2) & (parallax >= cfg.min_parallax) & (nv >= cfg.min_views)
+
+
+def _triangulate_one(R_wc, p_wc, uv, views, cfg: WindowConfig):
+    """One track that is tried (:func:`_ready`): ``(ok, host, inv_depth, views)``."""
+    F = views.shape[0]
     Xc, err = _views_check(R_wc, p_wc, uv, views)
     if cfg.outlier_chi2 is not None:  # drop the worst view while one fails and more than min_views remain
 
@@ -114,10 +120,13 @@ def _triangulate_one(R_wc, p_wc, uv, views, cfg: WindowConfig):
         views, Xc, err = jax.lax.fori_loop(0, F, body, (views, Xc, err))
     host = jnp.argmax(views)
     z = Xc[:, 2]
-    ok = (go & jnp.all(jnp.where(views[:, None], jnp.isfinite(Xc), True)) & jnp.all(jnp.where(views, z > cfg.min_depth,
-                                                                                               True))
+    ok = (jnp.all(jnp.where(views[:, None], jnp.isfinite(Xc), True)) & jnp.all(jnp.where(views, z > cfg.min_depth, True))
           & (z[host] < cfg.max_depth) & (jnp.max(err) <= cfg.max_reprojection))
-    return ok, go, host, 1.0 / z[host], views
+    return ok, host, 1.0 / z[host], views
+
+
+#: Tracks triangulated per pass of :func:`triangulate`'s loop.
+TRIANGULATION_CHUNK = 16
 
 
 def triangulate(t: SlotTable, n, cameras, cfg: WindowConfig) -> SlotTable:
@@ -126,16 +135,31 @@ def triangulate(t: SlotTable, n, cameras, cfg: WindowConfig) -> SlotTable:
     ``min_parallax`` between its first and last ray is triangulated from all its views
     and hosted in the first; it enters the solve if the point lies beyond ``min_depth`` in
     every view, its host depth is below ``max_depth`` and every view reprojects within
-    ``max_reprojection``.  ``cameras = (R_wc (F, 3, 3), p_wc (F, 3))``."""
-    F = t.seen.shape[1]
+    ``max_reprojection``.  ``cameras = (R_wc (F, 3, 3), p_wc (F, 3))``.
+
+    Only the tracks that are tried reach the SVDs: they are compacted, the lowest slots
+    first, and triangulated :data:`TRIANGULATION_CHUNK` at a time in a loop that runs as
+    often as they need (a few per frame; an SVD of every slot cost more than the rest of
+    the step's bookkeeping)."""
+    M, F = t.seen.shape
     pending = t.live & ~t.active
     views = t.seen & (jnp.arange(F) < n)[None, :] & pending[:, None]
-    ok, go, host, lam, kept = jax.vmap(_triangulate_one, in_axes=(None, None, 0, 0, None))(*cameras, t.uv, views, cfg)
+    go = jax.vmap(_ready, in_axes=(None, 0, 0, None))(cameras[0], t.uv, views, cfg) & pending
+    C = TRIANGULATION_CHUNK
+    order = jnp.nonzero(go, size=-(-M // C) * C, fill_value=M)[0]  # M: no slot (dropped by the scatters)
+
+    def chunk(i, acc):
+        sl = jax.lax.dynamic_slice(order, (i * C,), (C,))
+        at = jnp.clip(sl, 0, M - 1)
+        res = jax.vmap(_triangulate_one, in_axes=(None, None, 0, 0, None))(*cameras, t.uv[at], views[at], cfg)
+        return tuple(a.at[sl].set(r.astype(a.dtype), mode="drop") for a, r in zip(acc, res))
+
+    init = (jnp.zeros(M, bool), t.host, t.inv_depth, views)
+    ok, host, lam, kept = jax.lax.fori_loop(0, -(-go.sum() // C), chunk, init)
     # with the chi-square gate the views dropped in the attempt leave the track, kept or not
-    seen = jnp.where((go & pending)[:, None], t.seen & (kept | ~views), t.seen)
-    ok = ok & pending
-    return _replace(t, active=t.active | ok, host=jnp.where(ok, host.astype(t.host.dtype), t.host),
-                    inv_depth=jnp.where(ok, lam, t.inv_depth), seen=seen)
+    seen = jnp.where(go[:, None], t.seen & (kept | ~views), t.seen)
+    return _replace(t, active=t.active | ok, host=jnp.where(ok, host, t.host), inv_depth=jnp.where(ok, lam, t.inv_depth),
+                    seen=seen)
 
 
 def entries(t: SlotTable, n, K: int):
