@@ -5,7 +5,7 @@ The same table and the same rules as :class:`jaxvio.estimator.landmarks.Landmark
 Python estimator's numpy table), written as pure functions of a :class:`SlotTable`
 pytree so that they run under ``jit``, ``lax.scan`` and ``vmap``: a frame's new track ids
 take free slots (:func:`add`), pending tracks are triangulated (:func:`triangulate`,
-vmapped over the slots), the solve's observation list is compacted from the table
+the ones that are tried only, vmapped), the solve's observation list is compacted from the table
 (:func:`entries`), gates free what a solve shows to be wrong (:func:`gate`), and the two
 slides hand landmarks to later frames (:func:`slide_oldest`, :func:`drop`).
 """

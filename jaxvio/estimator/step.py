@@ -7,8 +7,8 @@ call (:func:`run_chunk_batch`, :func:`jaxvio.estimator.scan.run_batch`):
 
 1. the new IMU interval is preintegrated at the newest bias estimate and predicts the
    new frame (seed eq. 32; :mod:`~jaxvio.estimator.imu_buffers`);
-2. the frame's track ids take landmark slots, pending tracks are triangulated, vmapped
-   over the slots (:mod:`~jaxvio.estimator.slots`); intervals whose bias moved are
+2. the frame's track ids take landmark slots, the pending tracks that are ready are
+   triangulated (:mod:`~jaxvio.estimator.slots`); intervals whose bias moved are
    integrated again;
 3. the window is solved (the compiled LM of :mod:`~jaxvio.estimator.solve`); a failed
    solve keeps the previous state; the outlier gates run on the result;
