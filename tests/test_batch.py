@@ -17,19 +17,13 @@ ROOT = Path(__file__).resolve().parent.parent
 CFG = WindowConfig(window_size=6, max_landmarks=60, max_iterations=8)
 
 
-class _Recording(SlidingWindowEstimator):
-    def _solve(self):
-        self.last_input = (self.state(), self.window_data())
-        super()._solve()
-
-
 def window(seed=3, frames=10):
     seq = sim.simulate(duration=1.0, n_random_landmarks=20, seed=seed)
-    est = _Recording(seq.imu_noise_model(), seq.T_bc, CFG, gravity=seq.gravity)
+    est = SlidingWindowEstimator(seq.imu_noise_model(), seq.T_bc, CFG, gravity=seq.gravity)
     est.initialize(seq.t_cam[0], np.asarray(seq.body_poses)[0], seq.speed_bias(0))
     for j in range(1, frames):
         est.add_frame(seq.t_cam[j], seq.imu_segment(seq.t_cam[j - 1], seq.t_cam[j]), *seq.frame(j))
-    return est.problem, *est.last_input
+    return est.problem, *est.last_solve_input  # the last frame's window, as it was solved
 
 
 @pytest.fixture(scope="module")

@@ -14,11 +14,17 @@ the test checks, to the end:
   what the per-frame *outputs* take (``online`` and ``final`` estimates, one status,
   iteration count, time and cost pair per solve), which are the estimator's result
   and are meant to grow; the resident set size grows by less than 64 MB;
-* the state stays finite and the online estimate on track.
+* the state stays finite and the online estimate on track;
+* the same run through the compiled step (``jaxvio.estimator.scan``, 100 frames per
+  chunk): one program, the resident set and JAX's live arrays flat after the warm-up,
+  the loop's keyframe decisions on ≥ 99 % of the frames and its ATE within 5 % (also for
+  the 3 minutes at rest below).
 
 Measured (2-core CPU): 64 ms per frame after warm-up, 3.7 min in all; ATE 4-DoF RMSE
 0.39 m over the 10 minutes (bound 1 m); Python heap +1.1 kB per frame (the outputs);
-RSS +15 MB; one compiled program per kernel (three preintegration buckets).
+RSS +15 MB; one compiled program per kernel (three preintegration buckets).  Through
+the scan (2026-12-21): the same keyframe decision on 3000 of 3000 frames, poses within
+3.4e-5 m, the same ATE, RSS +1.5 MB and no new live arrays; 960 of 960 at rest.
 """
 
 import gc
@@ -34,7 +40,9 @@ import pytest
 from jaxvio import eval as _eval
 from jaxvio import imu as _imu
 from jaxvio import sim
-from jaxvio.estimator import SlidingWindowEstimator, WindowConfig, compilation_counts
+from jaxvio.estimator import SlidingWindowEstimator, StepSpec, WindowConfig, compilation_counts
+from jaxvio.estimator import scan as _scan
+from jaxvio.estimator import step as _step
 
 CFG = WindowConfig(window_size=6, max_landmarks=60, max_iterations=8)
 DURATION = 600.0
@@ -55,6 +63,47 @@ def _buffers(est):
     return dict(poses=est.poses.shape, sbs=est.sbs.shape, inv_depth=lms.inv_depth.shape, obs_uv=lms.uv.shape,
                 obs_mask=lms.seen.shape, segments=len(est.imu.segments), pres=len(est.imu.pres),
                 sqrt_infos=len(est.imu.sqrt_infos), prior_J=np.shape(est.prior.J), lm_id=lms.track.shape)
+
+
+def _the_same_run_through_the_scan(seq, est, warmup, label):
+    """The run of ``est`` (every frame of ``seq`` through ``add_frame``) again through the
+    compiled step, 100 frames per ``scan.run`` chunk: one program for the whole run, the
+    resident set and JAX's live arrays flat from the end of ``warmup`` frames on, and the
+    Python estimator's keyframe decisions on ≥ 99 % of the frames with its ATE within 5 %
+    (issue 14's "same estimator"; the two differ by rounding, ~1e-9 on 20 s, which can
+    grow over minutes)."""
+    gt = np.asarray(seq.body_poses)
+    spec = StepSpec.create(CFG, seq.imu_noise_model())
+    params, state = _scan.start(spec, seq.imu_noise_model(), seq.T_bc, seq.gravity, seq.t_cam[0], gt[0],
+                                seq.speed_bias(0))
+    t = seq.t_cam
+    frames = _scan.stack_frames(t[0], [(t[j], seq.imu_segment(t[j - 1], t[j]), *seq.frame(j)) for j in range(1, len(t))],
+                                imu_samples=48, observations=352)  # one shape (program) for both long runs
+    marks = []
+
+    def progress(done, total):
+        if done >= warmup:
+            gc.collect()
+            marks.append((done, _rss_bytes(), len(jax.live_arrays())))
+
+    before = _step.run_chunk._cache_size()
+    state, out = _scan.run(spec, params, state, frames, chunk=100, progress=progress)
+    assert _step.run_chunk._cache_size() == before + 1, "the scan compiled more than one program"
+    (_, rss0, live0), (_, rss1, live1) = marks[0], marks[-1]
+    assert live1 <= live0 + 5, (live0, live1)
+    if rss0 is not None and rss1 is not None:
+        assert rss1 - rss0 < 64 * 2**20, ((rss1 - rss0) / 2**20, "MB")
+    same = np.mean(out["keyframe"] == est.diagnostics.per_frame()["keyframe"])
+    P_loop = np.array([f.pose for f in est.online])
+    P_scan = np.concatenate([gt[:1], out["pose"]])
+    assert np.all(np.isfinite(P_scan)) and int(state.counters["failed"]) == 0
+    ate_loop, ate_scan = (_eval.ate(P, gt, align="4dof").rmse for P in (P_loop, P_scan))
+    print(f"\n{label} through the scan: the same keyframe decision on {100 * same:.2f} % of {len(t) - 1} frames, "
+          f"poses within {np.max(np.abs(P_scan - P_loop)):.1e}, ATE 4-DoF {ate_scan:.4f} m (loop {ate_loop:.4f}), "
+          f"RSS +{((rss1 or 0) - (rss0 or 0)) / 2**20:.1f} MB, live arrays {live0} -> {live1}")
+    assert same >= 0.99, same
+    assert abs(ate_scan - ate_loop) <= 0.05 * ate_loop, (ate_scan, ate_loop)
+    return out
 
 
 @pytest.mark.slow
@@ -101,6 +150,7 @@ def test_ten_minutes_without_recompilation_or_memory_growth():
           f"Python heap +{py_growth / frames:.0f} B/frame, RSS +{((rss_end or 0) - (rss or 0)) / 2**20:.1f} MB, "
           f"compiled {compiled}, summary {est.solve_summary()}")
     assert ate < 1.0, ate
+    _the_same_run_through_the_scan(seq, est, WARMUP, "10 min")
 
 
 def _standard_then_still(t_stop, t_still):
@@ -159,6 +209,8 @@ def test_three_minutes_standing_still_without_recompilation():
     print(f"\n3 min at rest: position error max {err.max():.3f} m, final {err[-1]:.3f} m, compiled {compiled}, "
           f"active landmarks {int(est.landmarks.active.sum())}, summary {est.solve_summary()}")
     assert err.max() < 0.5, err.max()
+    out = _the_same_run_through_the_scan(seq, est, warmup, "3 min at rest")
+    assert np.mean(out["keyframe"][warmup:] == 0) > 0.9  # at rest the scan drops (nearly) every frame too
 
 
 @pytest.mark.slow
