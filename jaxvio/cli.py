@@ -97,7 +97,7 @@ def _run(args) -> int:
           f"{feats}; window {cfg.window_size} + 1 keyframes")
     options = {} if seq.features is not None or args.outliers == 0 else {"outlier_fraction": args.outliers}
     r = semireal.run_sequence(seq, config=cfg, seed=args.seed, duration=args.duration, progress=_progress(),
-                              start=args.start, **options)
+                              start=args.start, init=args.init, **options)
     print()
     demo.report(r)
     b = r["bias"]
@@ -111,8 +111,8 @@ def _run(args) -> int:
     euroc.write_tum(out / "trajectory_tum.txt", stamps, r["estimate"][:, :3], r["estimate"][:, 3:])
     euroc.write_tum(out / "groundtruth_tum.txt", stamps, r["reference"][:, :3], r["reference"][:, 3:])
     wall = time.perf_counter() - t0
-    m = semireal.metrics(r, seed=args.seed, duration=args.duration, start=args.start, outliers=args.outliers,
-                         sensors=args.sensors, command="jaxvio run", wall_s=wall)
+    m = semireal.metrics(r, seed=args.seed, duration=args.duration, start=args.start, init=args.init,
+                         outliers=args.outliers, sensors=args.sensors, command="jaxvio run", wall_s=wall)
     with open(out / "metrics.json", "w", encoding="utf-8") as f:
         json.dump(m, f, indent=1)
     demo.write_frames(r, out / "frames.csv")
@@ -187,6 +187,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--start", type=_start, default=0.0,
                    help="seconds after the first frame to start at, or 'motion' (first frame with ground-truth "
                         "speed > 0.1 m/s); default 0")
+    r.add_argument("--init", choices=("groundtruth", "static"), default="groundtruth",
+                   help="first state: the ground truth's at the first frame (default), or 'static': from the IMU "
+                        "at rest around the first frame, no ground truth (tilt, gyro bias; p = v = 0, yaw 0)")
     r.add_argument("--seed", type=int, default=0, help="seed of the synthetic landmarks and tracks (default 0)")
     r.add_argument("--sensors", default=None,
                    help="folder with imu0_sensor.yaml and cam0_sensor.yaml (default: the sequence's own, or the "

@@ -33,14 +33,16 @@ def dead_reckoning(seq, frames, pose0, sb0):
     return np.array(poses)
 
 
-def run_frames(seq, frames, config: WindowConfig = WindowConfig(), progress=None) -> dict:
+def run_frames(seq, frames, config: WindowConfig = WindowConfig(), progress=None, initial=None) -> dict:
     """Run the estimator over the camera frames ``frames`` (indices) of ``seq``.
 
     ``seq`` is a :class:`jaxvio.sim.SimSequence` or anything with the same interface:
     ``t_cam``, ``body_poses`` (ground truth ``T_wb`` per frame), ``speed_bias(j)``,
     ``frame(j)``, ``imu_segment(t0, t1)``, ``imu_noise_model()``, ``T_bc``, ``gravity``
     (e.g. :class:`jaxvio.semireal.SemiRealSequence`).  The estimator starts from the
-    ground-truth state of ``frames[0]``.
+    ground-truth state of ``frames[0]``, or from ``initial = (pose, speed_bias)`` (e.g. a
+    :func:`jaxvio.initialization.static_initialize` state; the metrics align the estimate
+    to the ground truth, so its frame may differ by a translation and a yaw).
 
     The estimate evaluated is the *online* one: each frame's state right after the
     window solve that first included it (what a real-time system outputs).  Returns a
@@ -49,7 +51,8 @@ def run_frames(seq, frames, config: WindowConfig = WindowConfig(), progress=None
     gt = np.asarray(seq.body_poses)
     f0 = frames[0]
     est = SlidingWindowEstimator(seq.imu_noise_model(), seq.T_bc, config, gravity=seq.gravity)
-    est.initialize(seq.t_cam[f0], gt[f0], seq.speed_bias(f0))
+    pose0, sb0 = (gt[f0], seq.speed_bias(f0)) if initial is None else initial
+    est.initialize(seq.t_cam[f0], pose0, sb0)
     times, compiled, counts = [], [], compilation_counts()
     for n, (a, b) in enumerate(zip(frames[:-1], frames[1:])):
         t0 = time.perf_counter()

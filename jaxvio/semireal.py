@@ -99,6 +99,7 @@ from .datasets.sequence import Features, Sequence
 from .eval import _qconj, _qmul, _qrotate
 from .imu_eval import _segment_samples
 from .estimator import WindowConfig
+from . import initialization as _init
 
 __all__ = [
     "FeatureTracks",
@@ -555,16 +556,50 @@ def _bias_comparison(result) -> dict:
     )
 
 
+#: Seconds of IMU at rest that ``init="static"`` uses (those before the first frame where
+#: the file has them, else those after it).
+STATIC_SECONDS = 1.0
+INITS = ("groundtruth", "static")
+
+
+def static_start(sr: SemiRealSequence, seconds: float = STATIC_SECONDS):
+    """``(StaticInit, description)`` of the first frame of ``sr`` from ``seconds`` of IMU
+    at rest (:func:`jaxvio.initialization.static_initialize`), the samples up to the first
+    frame where the file has them, else those from it on; ``ValueError`` (what failed) if
+    the body does not rest there."""
+    t_first, imu_t = float(sr.t_cam[0]), sr.source.imu.t
+    a = max(t_first - seconds, float(imu_t[0]))
+    if t_first - a < 0.5 * seconds:
+        a = t_first
+    t, acc, gyr = sr.imu_segment(a, a + seconds)
+    try:
+        s = _init.static_initialize(t, acc, gyr, noise=sr.imu_noise_model(), gravity=sr.gravity, duration=seconds)
+    except ValueError as e:
+        raise ValueError(f"{sr.source.path}: init='static' at the first frame (t = {t_first:.2f} s): {e}") from None
+    where = "before" if a < t_first else "after"
+    return s, (f"static, from {s.samples} IMU samples at rest {where} the first frame: tilt from gravity "
+               f"(±{np.degrees(s.tilt_sigma):.2f}° noise), yaw 0, p = v = 0, b_g = {np.round(s.speed_bias[6:], 4)}, "
+               f"b_a along gravity {s.acc_norm - np.linalg.norm(sr.gravity):+.3f} m/s²")
+
+
 def run_sequence(seq: Sequence, config: WindowConfig = WindowConfig(), seed: int = 0, duration: float | None = None,
-                 progress=None, *, start: float | str = 0.0, **options) -> dict:
+                 progress=None, *, start: float | str = 0.0, init: str = "groundtruth", **options) -> dict:
     """Semi-real VIO on a loaded sequence (module docstring): returns the dict of
     :func:`jaxvio.demo.run_frames` (so ``demo.report`` and ``demo.plot`` apply) plus
     ``description``, ``initialization``, ``features`` (summary), ``bias`` (online
     estimate vs ground-truth biases) and ``frame_info``.  A sequence with a
     ``features/data.csv`` uses those features; otherwise they are synthesized with
-    ``seed`` and ``options``; ``start`` and ``duration`` pick the frames (:func:`prepare`)."""
+    ``seed`` and ``options``; ``start`` and ``duration`` pick the frames (:func:`prepare`).
+    ``init``: ``"groundtruth"`` (the ground-truth state of the first frame) or
+    ``"static"`` (:func:`static_start`: no ground truth; the body must rest there)."""
+    if init not in INITS:
+        raise ValueError(f"init must be one of {INITS}, got {init!r}")
     sr = prepare(seq, seed=seed, duration=duration, start=start, **options)
-    result = _demo.run_frames(sr, list(range(sr.n_frames)), config, progress)
+    initial, how = None, None
+    if init == "static":
+        s, how = static_start(sr)
+        initial = (s.pose, s.speed_bias)
+    result = _demo.run_frames(sr, list(range(sr.n_frames)), config, progress, initial=initial)
     kind = "synthetic features" if sr.synthetic else f"features from {sr.features.path}"
     if sr.synthetic:
         fs = sr.features.summary()
@@ -578,8 +613,8 @@ def run_sequence(seq: Sequence, config: WindowConfig = WindowConfig(), seed: int
     result.update(
         description=(f"{result['span']:.1f} s of {seq.name} from t = {sr.t_cam[0]:.2f} s (real IMU, {sr.n_frames} "
                      f"frames; {kind})"),
-        initialization=(f"ground-truth state of the first frame: pose (interpolated), velocity from "
-                        f"{sr.velocity_source}, biases from {sr.bias_source}"),
+        initialization=how or (f"ground-truth state of the first frame: pose (interpolated), velocity from "
+                               f"{sr.velocity_source}, biases from {sr.bias_source}"),
         features=fs, frame_info=sr.frame_info,
     )
     result["bias"] = _bias_comparison(result)

@@ -193,6 +193,11 @@ def test_run_and_simulate_reject_bad_options(tmp_path):
     assert r.returncode == 2 and "jaxvio run: error: --duration must be positive" in r.stderr
     r = run_cli("run", str(SEGMENT), "--start", "soon")
     assert r.returncode == 2 and "expected a number of seconds or 'motion'" in r.stderr
+    r = run_cli("run", str(SEGMENT), "--init", "imu")
+    assert r.returncode == 2 and "invalid choice: 'imu'" in r.stderr
+    # --init static reaches the run: from take-off the first frame is not at rest (refused before any solve)
+    r = run_cli("run", str(SEGMENT), "--init", "static", "--start", "motion", "--out", str(tmp_path / "o"))
+    assert r.returncode != 0 and "init='static' at the first frame" in r.stderr and "not at rest" in r.stderr, r.stderr
     r = run_cli("simulate", "--out", str(tmp_path / "s"), "--scenario", "spiral")
     assert r.returncode == 2 and "invalid choice: 'spiral'" in r.stderr
     r = run_cli("simulate", "--duration", "1")

@@ -359,3 +359,26 @@ def test_semireal_vio_on_the_shipped_segment(segment):
     m = semireal.metrics(r, seed=0)
     assert m["vio"]["ate_4dof"]["trans_m"]["rmse"] == pytest.approx(vio)
     assert m["sequence"]["frames"] == 107 and m["timings_s"]["solve_median"] > 0
+
+
+def test_static_initialization_runs_the_segment_from_its_first_frame_without_ground_truth(segment):
+    """No ground truth at the start: the first frame's state (t = 1.01 s) from the second
+    of IMU at rest before it (:func:`jaxvio.semireal.static_start`), then the whole
+    segment, 3.6 s of it standing still.  Measured (seed 0): ATE 4-DoF 0.042 m, where the
+    ground-truth start gives 0.11 m (test above: standing still, both drift; ASL's first
+    state is a batch estimate's); issue 15 asks ≤ 0.10 m.  The gyro bias ends within
+    1 mrad/s of ASL's."""
+    r = semireal.run_sequence(segment, init="static")
+    assert r["initialization"].startswith("static, from 201 IMU samples at rest before the first frame")
+    assert len(r["frames"]) == 180 and r["estimator"].solve_summary()["failed"] == 0
+    assert r["ate_4dof"].rmse <= 0.10, r["ate_4dof"].rmse
+    b = r["bias"]
+    np.testing.assert_allclose(b["gyro_est_final"], b["gyro_gt_final"], atol=2e-3)
+
+
+def test_static_initialization_refuses_a_first_frame_in_motion(segment):
+    with pytest.raises(ValueError, match=r"init='static' at the first frame \(t = .* s\): static initialization: "
+                                         r"the IMU is not at rest"):
+        semireal.run_sequence(segment, init="static", start="motion")
+    with pytest.raises(ValueError, match=r"init must be one of \('groundtruth', 'static'\)"):
+        semireal.run_sequence(segment, init="imu")
