@@ -1,7 +1,7 @@
 """Semi-real VIO on EuRoC: real IMU + ground truth, synthetic features (``jaxvio.semireal``).
 
     python scripts/run_euroc.py [--data DIR] [--only V1_02_segment V1_01_easy] [--from-motion] [--tum]
-                                [--seed 0] [--iterations 10] [--ftol 1e-4]
+                                [--static] [--seed 0] [--iterations 10] [--ftol 1e-4]
 
 Runs :func:`jaxvio.semireal.run_sequence` (default ``WindowConfig``, IMU noise of the
 shipped ``imu0_sensor.yaml``, 20 Hz frames on the ground-truth times, features
@@ -15,7 +15,9 @@ reckoning from the same ground-truth state, the median window-solve time.
 > 0.1 m/s (both sequences begin with ~4 s standing still, where the estimator has no
 parallax and is IMU-only); ``--tum`` adds ``V1_01_easy`` with ASL's original 200 Hz
 pose-only ground truth (``groundtruth_tum.txt``: velocity by finite differences, zero
-initial biases) instead of RPNG's recomputed 20 Hz full state.
+initial biases) instead of RPNG's recomputed 20 Hz full state.  ``--static`` adds, for
+every run from the first frame, the same run started without ground truth
+(``init="static"``: the first frame's state from a second of IMU at rest).
 
 Then, per ground truth, the checks of where IMU and ground truth disagree: gaps in the
 ground-truth stamps, the gravity vector measured while standing still
@@ -108,14 +110,16 @@ def gyro_time_offset(seq, max_offset: float = 0.03, step: float = 2.5e-4) -> dic
 # ----------------------------------------------------------------------------- runs
 
 
-def runs(data: Path, only, from_motion: bool, tum: bool):
+def runs(data: Path, only, from_motion: bool, tum: bool, static: bool = False):
     out = []
     for name in only:
         gts = [None] + (["groundtruth_tum.txt"] if tum and name == "V1_01_easy" else [])
         for gt in gts:
             starts = [0.0] + (["motion"] if from_motion else [])
             for start in starts:
-                out.append((name, gt, start))
+                out.append((name, gt, start, "groundtruth"))
+                if static and start == 0.0:
+                    out.append((name, gt, start, "static"))
     return out
 
 
@@ -125,6 +129,7 @@ def main():
     ap.add_argument("--only", nargs="+", default=["V1_02_segment", "V1_01_easy"])
     ap.add_argument("--from-motion", action="store_true")
     ap.add_argument("--tum", action="store_true")
+    ap.add_argument("--static", action="store_true", help="also start each first-frame run from the IMU at rest")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--iterations", type=int, default=WindowConfig().max_iterations)
     ap.add_argument("--ftol", type=float, default=WindowConfig().ftol,
@@ -138,25 +143,25 @@ def main():
           f"<= {fd['max_features']} tracks, mean track {fd['mean_track_length']:g} frames); "
           f"window {cfg.window_size} + 1, "
           f"at most {cfg.max_iterations} LM iterations (ftol {cfg.ftol:g}); IMU noise of imu0_sensor.yaml\n", flush=True)
-    header = ("| sequence | ground truth | start | frames | span [s] | ATE 4-DoF [m] | ATE SE(3) [m] | "
+    header = ("| sequence | ground truth | start | init | frames | span [s] | ATE 4-DoF [m] | ATE SE(3) [m] | "
               "RPE 1 s trans. [m] | RPE 1 s rot. [deg] | dead reckoning ATE 4-DoF [m] | ratio | solve median [ms] | "
               "wall [s] |")
     rows, results = [], []
-    for name, gt_file, start in runs(a.data, a.only, a.from_motion, a.tum):
+    for name, gt_file, start, init in runs(a.data, a.only, a.from_motion, a.tum, a.static):
         seq = sequence.load_sequence(a.data / name, groundtruth=gt_file)
         t0 = time.perf_counter()
-        r = semireal.run_sequence(seq, config=cfg, seed=a.seed, start=start)
+        r = semireal.run_sequence(seq, config=cfg, seed=a.seed, start=start, init=init)
         est = r["estimator"]
         st = np.asarray(est.diagnostics.solve_times[est.F:])
         where = start if isinstance(start, str) else f"{r['seq'].t_cam[0]:.2f} s"
-        row = (f"| {name} | {Path(seq.groundtruth.path).name} | {where} | "
+        row = (f"| {name} | {Path(seq.groundtruth.path).name} | {where} | {init} | "
                f"{len(r['frames'])} | {r['span']:.1f} | {r['ate_4dof'].rmse:.4f} | {r['ate_se3'].rmse:.4f} | "
                f"{r['rpe'].trans.rmse:.4f} | {r['rpe'].rot.rmse:.3f} | {r['dr_ate_4dof'].rmse:.2f} | "
                f"{r['dr_ate_4dof'].rmse / r['ate_4dof'].rmse:.0f}x | {1e3 * np.median(st):.1f} | "
                f"{time.perf_counter() - t0:.0f} |")
         if not rows:
             print(header)
-            print("|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+            print("|---|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
         rows.append(row)
         results.append((name, seq, r))
         print(row, flush=True)
