@@ -187,9 +187,10 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--start", type=_start, default=0.0,
                    help="seconds after the first frame to start at, or 'motion' (first frame with ground-truth "
                         "speed > 0.1 m/s); default 0")
-    r.add_argument("--init", choices=("groundtruth", "static"), default="groundtruth",
-                   help="first state: the ground truth's at the first frame (default), or 'static': from the IMU "
-                        "at rest around the first frame, no ground truth (tilt, gyro bias; p = v = 0, yaw 0)")
+    r.add_argument("--init", choices=("auto", "static", "groundtruth"), default="auto",
+                   help="first state: 'static' from the IMU at rest next to the first frame, no ground truth (tilt, "
+                        "gyro bias; p = v = 0, yaw 0), 'groundtruth' the ground truth's at the first frame, or "
+                        "'auto' (default): static where the body rests there, else the ground truth's")
     r.add_argument("--seed", type=int, default=0, help="seed of the synthetic landmarks and tracks (default 0)")
     r.add_argument("--sensors", default=None,
                    help="folder with imu0_sensor.yaml and cam0_sensor.yaml (default: the sequence's own, or the "

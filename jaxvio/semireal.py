@@ -559,7 +559,7 @@ def _bias_comparison(result) -> dict:
 #: Seconds of IMU at rest that ``init="static"`` uses (those before the first frame where
 #: the file has them, else those after it).
 STATIC_SECONDS = 1.0
-INITS = ("groundtruth", "static")
+INITS = ("groundtruth", "static", "auto")
 
 
 def static_start(sr: SemiRealSequence, seconds: float = STATIC_SECONDS):
@@ -578,7 +578,8 @@ def static_start(sr: SemiRealSequence, seconds: float = STATIC_SECONDS):
         raise ValueError(f"{sr.source.path}: init='static' at the first frame (t = {t_first:.2f} s): {e}") from None
     where = "before" if a < t_first else "after"
     return s, (f"static, from {s.samples} IMU samples at rest {where} the first frame: tilt from gravity "
-               f"(±{np.degrees(s.tilt_sigma):.2f}° noise), yaw 0, p = v = 0, b_g = {np.round(s.speed_bias[6:], 4)}, "
+               f"(standard error {np.degrees(s.tilt_sigma):.2f}°), yaw 0, p = v = 0, "
+               f"b_g = {np.round(s.speed_bias[6:], 4)}, "
                f"b_a along gravity {s.acc_norm - np.linalg.norm(sr.gravity):+.3f} m/s²")
 
 
@@ -590,15 +591,24 @@ def run_sequence(seq: Sequence, config: WindowConfig = WindowConfig(), seed: int
     estimate vs ground-truth biases) and ``frame_info``.  A sequence with a
     ``features/data.csv`` uses those features; otherwise they are synthesized with
     ``seed`` and ``options``; ``start`` and ``duration`` pick the frames (:func:`prepare`).
-    ``init``: ``"groundtruth"`` (the ground-truth state of the first frame) or
-    ``"static"`` (:func:`static_start`: no ground truth; the body must rest there)."""
+    ``init``: ``"groundtruth"`` (the ground-truth state of the first frame),
+    ``"static"`` (:func:`static_start`: no ground truth; the body must rest there) or
+    ``"auto"`` (static where the body rests at the first frame, else the ground truth's,
+    the reason in ``initialization``: a dynamic initialization is not built yet)."""
     if init not in INITS:
         raise ValueError(f"init must be one of {INITS}, got {init!r}")
     sr = prepare(seq, seed=seed, duration=duration, start=start, **options)
     initial, how = None, None
-    if init == "static":
-        s, how = static_start(sr)
-        initial = (s.pose, s.speed_bias)
+    if init in ("static", "auto"):
+        try:
+            s, how = static_start(sr)
+            initial = (s.pose, s.speed_bias)
+        except ValueError as e:
+            if init == "static":
+                raise
+            why = str(e).split("static initialization: ")[-1].split(";")[0]
+            how = (f"ground-truth state of the first frame (init='auto': not at rest there, {why}; a dynamic "
+                   "initialization is not built yet)")
     result = _demo.run_frames(sr, list(range(sr.n_frames)), config, progress, initial=initial)
     kind = "synthetic features" if sr.synthetic else f"features from {sr.features.path}"
     if sr.synthetic:

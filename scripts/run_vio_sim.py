@@ -1,6 +1,7 @@
 """Accuracy of the sliding-window VIO over several noise seeds of the standard sequence.
 
     python scripts/run_vio_sim.py [--seeds 0 1 2 3 4] [--duration 20] [--iterations 10] [--batch]
+                                  [--outliers 0.3] [--chi2 5.99]
 
 ``jaxvio demo`` runs seed 0; this script runs the same pipeline
 (``jaxvio.demo.run_simulated`` with the default ``WindowConfig``) for each seed and
@@ -10,9 +11,12 @@ estimate is the online one (each frame right after the solve that first included
 it), initialized from the first ground-truth state.
 
 ``--batch`` runs all seeds in one compiled call instead: the estimator as one step
-function, ``lax.scan`` over the frames and ``vmap`` over the seeds
+function, ``lax.scan`` over the frames and ``lax.map`` over the seeds
 (``jaxvio.estimator.scan.run_batch``); it makes the same decisions as the frame-by-frame
-estimator.  Its solve times are not measured one by one; the wall column is the batch's
+estimator.  ``--outliers F`` replaces a fraction ``F`` of the observations by gross
+outliers (``sim.simulate(outlier_fraction=F)``); ``--chi2 Q`` turns on the
+per-observation chi-square gate (``WindowConfig(outlier_chi2=Q)``; 5.99 is chi²(2)'s 95 %
+quantile).  Its solve times are not measured one by one; the wall column is the batch's
 time divided by the number of seeds.
 """
 
@@ -33,10 +37,10 @@ from jaxvio.estimator import StepSpec, WindowConfig  # noqa: E402
 from jaxvio.estimator import scan  # noqa: E402
 
 
-def _batched(seeds, duration, cfg):
+def _batched(seeds, duration, cfg, outliers):
     """One ``run_batch`` over the seeds: ``[(metrics, wall per seed)]``."""
     t0 = time.perf_counter()
-    seqs = [sim.simulate(duration=duration, seed=s) for s in seeds]
+    seqs = [sim.simulate(duration=duration, seed=s, outlier_fraction=outliers) for s in seeds]
     frames = list(range(len(seqs[0].t_cam)))
     spec = StepSpec.create(cfg, seqs[0].imu_noise_model())
     _, outs = scan.run_batch(spec, *demo.scan_batch_inputs(seqs, frames, spec))
@@ -50,20 +54,22 @@ def main():
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
     ap.add_argument("--duration", type=float, default=20.0)
     ap.add_argument("--iterations", type=int, default=WindowConfig().max_iterations)
-    ap.add_argument("--batch", action="store_true", help="all seeds in one compiled call (lax.scan + vmap)")
+    ap.add_argument("--batch", action="store_true", help="all seeds in one compiled call (lax.scan + lax.map)")
+    ap.add_argument("--outliers", type=float, default=0.0, help="fraction of observations replaced by outliers")
+    ap.add_argument("--chi2", type=float, default=None, help="per-observation chi-square gate (e.g. 5.99)")
     a = ap.parse_args()
-    cfg = WindowConfig(max_iterations=a.iterations)
-    print(f"standard sequence, {a.duration:g} s, default noise; window {cfg.window_size} + 1, "
-          f"{cfg.max_iterations} LM iterations\n")
+    cfg = WindowConfig(max_iterations=a.iterations, outlier_chi2=a.chi2)
+    print(f"standard sequence, {a.duration:g} s, default noise, outlier fraction {a.outliers:g}; window "
+          f"{cfg.window_size} + 1, {cfg.max_iterations} LM iterations, chi-square gate {cfg.outlier_chi2}\n")
     print("| seed | ATE 4-DoF [m] | ATE SE(3) [m] | RPE 1 s [m] | dead reckoning ATE 4-DoF [m] | ratio | "
           "solve median [ms] | wall [s] |")
     print("|---:|---:|---:|---:|---:|---:|---:|---:|")
     ates = []
-    batched = iter(_batched(a.seeds, a.duration, cfg)) if a.batch else None
+    batched = iter(_batched(a.seeds, a.duration, cfg, a.outliers)) if a.batch else None
     for seed in a.seeds:
         t0 = time.perf_counter()
         if batched is None:
-            r = demo.run_simulated(duration=a.duration, seed=seed, config=cfg)
+            r = demo.run_simulated(duration=a.duration, seed=seed, config=cfg, outlier_fraction=a.outliers)
             est = r["estimator"]
             solve, wall = f"{1e3 * np.median(est.diagnostics.solve_times[est.F:]):.1f}", time.perf_counter() - t0
         else:

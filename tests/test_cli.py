@@ -156,6 +156,8 @@ def test_run_on_the_shipped_euroc_segment(tmp_path):
     out = r.stdout
     assert "flat layout, ground truth gt0.csv" in out and "synthetic features (seed 0" in out
     assert "RPE 0.5 s trans." in out and "biases at the last frame" in out
+    # --init auto (the default): from take-off the first frame does not rest, so the ground truth's state
+    assert "initialization: ground-truth state of the first frame (init='auto': not at rest there" in out
     rows = _table(out)
     assert set(rows) == {"jaxvio VIO", "IMU dead reckoning"} and all(np.isfinite(v).all() for v in rows.values())
     assert rows["jaxvio VIO"][1] < 0.05, out

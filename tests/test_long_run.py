@@ -77,7 +77,8 @@ def _the_same_run_through_the_scan(seq, est, warmup, label):
     params, state = _scan.start(spec, seq.imu_noise_model(), seq.T_bc, seq.gravity, seq.t_cam[0], gt[0],
                                 seq.speed_bias(0))
     t = seq.t_cam
-    frames = _scan.stack_frames(t[0], [(t[j], seq.imu_segment(t[j - 1], t[j]), *seq.frame(j)) for j in range(1, len(t))],
+    frames = _scan.stack_frames(t[0], [(t[j], seq.imu_segment(t[j - 1], t[j]), *seq.frame(j))
+                                       for j in range(1, len(t))],
                                 imu_samples=48, observations=352)  # one shape (program) for both long runs
     marks = []
 

@@ -120,7 +120,8 @@ def _triangulate_one(R_wc, p_wc, uv, views, cfg: WindowConfig):
         views, Xc, err = jax.lax.fori_loop(0, F, body, (views, Xc, err))
     host = jnp.argmax(views)
     z = Xc[:, 2]
-    ok = (jnp.all(jnp.where(views[:, None], jnp.isfinite(Xc), True)) & jnp.all(jnp.where(views, z > cfg.min_depth, True))
+    ok = (jnp.all(jnp.where(views[:, None], jnp.isfinite(Xc), True))
+          & jnp.all(jnp.where(views, z > cfg.min_depth, True))
           & (z[host] < cfg.max_depth) & (jnp.max(err) <= cfg.max_reprojection))
     return ok, host, 1.0 / z[host], views
 
@@ -158,8 +159,8 @@ def triangulate(t: SlotTable, n, cameras, cfg: WindowConfig) -> SlotTable:
     ok, host, lam, kept = jax.lax.fori_loop(0, -(-go.sum() // C), chunk, init)
     # with the chi-square gate the views dropped in the attempt leave the track, kept or not
     seen = jnp.where(go[:, None], t.seen & (kept | ~views), t.seen)
-    return _replace(t, active=t.active | ok, host=jnp.where(ok, host, t.host), inv_depth=jnp.where(ok, lam, t.inv_depth),
-                    seen=seen)
+    return _replace(t, active=t.active | ok, host=jnp.where(ok, host, t.host),
+                    inv_depth=jnp.where(ok, lam, t.inv_depth), seen=seen)
 
 
 def entries(t: SlotTable, n, K: int):

@@ -54,7 +54,8 @@ class StaticInit:
 
     ``t`` the time of the window's last sample, ``pose`` ``[p, q_wb]`` (7,) with ``p = 0``,
     ``speed_bias`` ``[v, b_a, b_g]`` (9,) with ``v = 0``; ``samples`` used; the window's
-    statistics ``acc_mean``, ``gyro_mean`` (3,), ``acc_std``, ``gyro_std`` (3,) per axis;
+    means ``acc_mean``, ``gyro_mean`` (3,) and the spreads of its block means per axis,
+    ``acc_spread``, ``gyro_spread`` (3,) (the rest test);
     ``tilt_sigma`` [rad] and ``gyro_bias_sigma`` [rad/s] the standard errors of the means
     (the samples' own spread over ``√N``; the horizontal accelerometer bias adds
     ``|b_h| / |g|`` to the tilt's error)."""
@@ -107,7 +108,8 @@ def rest_statistics(t, acc, gyr, block: float = 0.2) -> dict:
 
 
 def _thresholds(noise: ImuNoise | None, period: float, B: int, max_acc_spread, max_gyro_spread):
-    """The spread bounds and the per-sample noise ``(σ_a,d, σ_g,d)`` of the IMU model."""
+    """The bounds of the block means' spread: the given ones, else the defaults or six times
+    a block mean's noise under the IMU model (``σ_d / √B`` per axis), the larger."""
     if noise is None:
         sa = sg = 0.0
     elif noise.mode == "vins":  # VINS-Mono's values are per-sample standard deviations
@@ -116,7 +118,7 @@ def _thresholds(noise: ImuNoise | None, period: float, B: int, max_acc_spread, m
         sa, sg = float(noise.acc_noise_density) / np.sqrt(period), float(noise.gyro_noise_density) / np.sqrt(period)
     acc = max(ACC_SPREAD, 6.0 * sa / np.sqrt(B)) if max_acc_spread is None else float(max_acc_spread)
     gyr = max(GYRO_SPREAD, 6.0 * sg / np.sqrt(B)) if max_gyro_spread is None else float(max_gyro_spread)
-    return acc, gyr, sa, sg
+    return acc, gyr
 
 
 def _attitude(up_b, yaw):
@@ -159,8 +161,8 @@ def static_initialize(t, acc, gyr, *, noise: ImuNoise | None = None, gravity=G_W
                          "needed (a longer duration, or more samples)")
     if not (np.isfinite(block) and 0 < block <= duration / 2):
         raise ValueError(f"static initialization: block must be in (0, duration / 2], got {block}")
-    st = rest_statistics(t[keep], acc[keep], gyr[keep])
-    acc_max, gyro_max, _, _ = _thresholds(noise, st["period"], st["block_samples"], max_acc_spread, max_gyro_spread)
+    st = rest_statistics(t[keep], acc[keep], gyr[keep], block)
+    acc_max, gyro_max = _thresholds(noise, st["period"], st["block_samples"], max_acc_spread, max_gyro_spread)
     if st["acc_spread"].max() > acc_max or st["gyro_spread"].max() > gyro_max:
         raise ValueError(
             f"static initialization: the IMU is not at rest over [{t[0]:.3f}, {t[0] + duration:.3f}] s: its "
