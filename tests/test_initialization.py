@@ -136,6 +136,8 @@ def test_turning_in_place_is_seen_by_the_gyro_alone():
     assert st["acc_spread"].max() < 0.05 and st["gyro_spread"].max() > 0.2
     with pytest.raises(ValueError, match=r"not at rest.* rad/s \(at most 0.03\)"):
         static_initialize(t, acc, gyr, noise=ImuNoise.euroc())
+    # the block length is the test's time scale: 1 s blocks average the 1 Hz turn away
+    assert static_initialize(t, acc, gyr, noise=ImuNoise.euroc(), duration=2.0, block=1.0).gyro_spread.max() < 0.01
 
 
 @pytest.mark.parametrize("kw, match", [
