@@ -406,7 +406,7 @@ def test_bad_arguments(kwargs):
 
 
 def test_noise_model_and_preintegration_agree_with_ground_truth():
-    imu = pytest.importorskip("jaxvio.imu")
+    from jaxvio import imu  # the package's own module: a broken import must fail, not skip
     s = sim.simulate(duration=2.0, imu_noise=False, n_random_landmarks=0)
     noise = s.imu_noise_model()
     assert noise.gyro_noise_density == 0.015 and noise.acc_noise_density == 0.019

@@ -86,9 +86,11 @@ def test_derivatives_finite_and_correct_at_small_angles(phi):
     assert np.all(np.isfinite(J))
     if np.linalg.norm(phi) < 1e-8:
         np.testing.assert_allclose(J, np.vstack([np.zeros((1, 3)), 0.5 * np.eye(3)]), atol=1e-8)
-    # d Log(q)/dv at identity is 2I
+    # d Log(q)/dv at identity is 2I (q = [w, v]; no dependence on w there)
     Jl = jax.jacfwd(so3.log)(so3.exp(phi))
     assert np.all(np.isfinite(Jl))
+    if np.linalg.norm(phi) < 1e-8:
+        np.testing.assert_allclose(Jl, np.hstack([np.zeros((3, 1)), 2.0 * np.eye(3)]), atol=1e-7)
     for f in (so3.right_jacobian, so3.right_jacobian_inv):
         assert np.all(np.isfinite(jax.jacfwd(f)(jnp.asarray(phi))))
     g = jax.grad(lambda p: jnp.sum(so3.rotate(so3.exp(p), jnp.array([1.0, 2.0, 3.0]))))(jnp.asarray(phi))
