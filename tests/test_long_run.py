@@ -80,16 +80,19 @@ def _the_same_run_through_the_scan(seq, est, warmup, label):
     frames = _scan.stack_frames(t[0], [(t[j], seq.imu_segment(t[j - 1], t[j]), *seq.frame(j))
                                        for j in range(1, len(t))],
                                 imu_samples=48, observations=352)  # one shape (program) for both long runs
-    marks = []
+    marks, programs = [], []
 
     def progress(done, total):
+        programs.append(_step.run_chunk._cache_size())
         if done >= warmup:
             gc.collect()
             marks.append((done, _rss_bytes(), len(jax.live_arrays())))
 
     before = _step.run_chunk._cache_size()
     state, out = _scan.run(spec, params, state, frames, chunk=100, progress=progress)
-    assert _step.run_chunk._cache_size() == before + 1, "the scan compiled more than one program"
+    # one program for the whole run: compiled for the first chunk (or already, by the other long run,
+    # which has the same shapes), never again
+    assert programs[-1] <= before + 1 and len(set(programs)) == 1, (before, programs)
     (_, rss0, live0), (_, rss1, live1) = marks[0], marks[-1]
     assert live1 <= live0 + 5, (live0, live1)
     if rss0 is not None and rss1 is not None:

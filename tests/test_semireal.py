@@ -380,5 +380,5 @@ def test_static_initialization_refuses_a_first_frame_in_motion(segment):
     with pytest.raises(ValueError, match=r"init='static' at the first frame \(t = .* s\): static initialization: "
                                          r"the IMU is not at rest"):
         semireal.run_sequence(segment, init="static", start="motion")
-    with pytest.raises(ValueError, match=r"init must be one of \('groundtruth', 'static'\)"):
+    with pytest.raises(ValueError, match=r"init must be one of \('groundtruth', 'static', 'auto'\)"):
         semireal.run_sequence(segment, init="imu")
