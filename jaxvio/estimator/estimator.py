@@ -171,7 +171,7 @@ class SlidingWindowEstimator:
         res = jax.block_until_ready(solve_window(self.problem, x0, data, self.cfg.max_iterations, self._tol,
                                                  check=False))
         log.record_solve(res, time.perf_counter() - t0)
-        if solve_failed(res):  # keep the previous state: a failed solve never corrupts the window
+        if bool(solve_failed(res)):  # keep the previous state: a failed solve never corrupts the window
             log.failed += 1
         else:
             self.poses, self.sbs, self.landmarks.inv_depth = (np.array(a) for a in (res.x.poses, res.x.speed_bias,

@@ -12,7 +12,6 @@ from functools import partial
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from .. import imu as _imu
 from .. import marginalization as _marginalization
@@ -50,8 +49,10 @@ def solve_window(problem: WindowProblem, x: WindowState, data: WindowData, max_i
     return compiled_solve(problem, x, data, max_iterations, tol)
 
 
-def solve_failed(res) -> bool:
-    """Whether a window solve's result must be discarded (host side).
+@jax.jit
+def solve_failed(res):
+    """Whether a window solve's result must be discarded, as a boolean scalar array (one
+    compiled call for the Python estimator on the host, inlined in the compiled step).
 
     Discarded: status ``NON_FINITE`` (the linearization at the start was not finite),
     or a non-finite state or cost in the result.  Every other status keeps the
@@ -59,9 +60,8 @@ def solve_failed(res) -> bool:
     or ``MAX_ITERATIONS`` result is never worse than its start (those are counted in
     :meth:`jaxvio.estimator.SlidingWindowEstimator.solve_summary`, not discarded).
     """
-    if int(res.status) == Status.NON_FINITE or not np.isfinite(float(res.cost)):
-        return True
-    return not all(np.all(np.isfinite(np.asarray(a))) for a in jax.tree_util.tree_leaves(res.x))
+    finite = jnp.all(jnp.array([jnp.all(jnp.isfinite(a)) for a in jax.tree_util.tree_leaves(res.x)]))
+    return (jnp.asarray(res.status) == Status.NON_FINITE) | ~jnp.isfinite(res.cost) | ~finite
 
 
 @partial(jax.jit, static_argnames=("problem",))

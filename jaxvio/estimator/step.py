@@ -34,14 +34,13 @@ from .. import imu as _imu
 from .. import marginalization as _marginalization
 from .. import pose as _pose
 from ..problem import Prior, WindowData, WindowProblem, WindowState
-from ..solver import Status
 from ..solver import xla_options as _xla_options
 from ..triangulation import camera_from_body
 from . import imu_buffers as _imu_buf
 from . import slots as _slots
 from .config import WindowConfig, check_config, gauge_prior
 from .imu_intervals import ImuIntervals
-from .solve import compiled_solve, visual_errors, window_tolerances
+from .solve import compiled_solve, solve_failed, visual_errors, window_tolerances
 
 _COUNTERS = ("failed", "landmarks_removed", "observations_rejected", "dropped", "observations_truncated")
 
@@ -218,8 +217,7 @@ def step(spec: StepSpec, params: Params, s: StepState, fr: Frame):
     data, left_out = window_data(spec, params, s)
     x0 = _x(s)
     res = compiled_solve(spec.problem, x0, data, c.max_iterations, params.tol)
-    finite = jnp.all(jnp.array([jnp.all(jnp.isfinite(a)) for a in jax.tree_util.tree_leaves(res.x)]))
-    failed = (res.status == Status.NON_FINITE) | ~jnp.isfinite(res.cost) | ~finite
+    failed = solve_failed(res)
     errors, act = visual_errors(spec.problem, res.x, data)
     solved = dataclasses.replace(s.table, inv_depth=res.x.inv_depth)
     gated, removed, rejected = _slots.gate(solved, errors, act & data.obs_mask, data.obs_landmark, data.obs_frame,
