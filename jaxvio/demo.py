@@ -85,16 +85,17 @@ def trajectory_metrics(seq, frames, P) -> dict:
     )
 
 
-def scan_inputs(seq, frames, spec, observations: int | None = None):
+def scan_inputs(seq, frames, spec, observations: int | None = None, imu_samples: int | None = None):
     """``(params, state, stacked frames)`` of a compiled-step run (:mod:`jaxvio.estimator.scan`)
     over the camera frames ``frames`` of ``seq``, from the ground-truth state of the first
-    (``observations``: the capacity per frame, see :func:`jaxvio.estimator.scan.stack_frames`)."""
+    (``observations``, ``imu_samples``: the capacity per frame, see
+    :func:`jaxvio.estimator.scan.stack_frames`)."""
     gt, f0 = np.asarray(seq.body_poses), frames[0]
     params, state = _scan.start(spec, seq.imu_noise_model(), seq.T_bc, seq.gravity, seq.t_cam[f0], gt[f0],
                                 seq.speed_bias(f0))
     stacked = _scan.stack_frames(seq.t_cam[f0], [(seq.t_cam[b], seq.imu_segment(seq.t_cam[a], seq.t_cam[b]),
                                                   *seq.frame(b)) for a, b in zip(frames[:-1], frames[1:])],
-                                 observations=observations)
+                                 observations=observations, imu_samples=imu_samples)
     return params, state, stacked
 
 

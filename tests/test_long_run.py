@@ -37,6 +37,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from jaxvio import demo
 from jaxvio import eval as _eval
 from jaxvio import imu as _imu
 from jaxvio import sim
@@ -72,14 +73,10 @@ def _the_same_run_through_the_scan(seq, est, warmup, label):
     Python estimator's keyframe decisions on ≥ 99 % of the frames with its ATE within 5 %
     (issue 14's "same estimator"; the two differ by rounding, ~1e-9 on 20 s, which can
     grow over minutes)."""
-    gt = np.asarray(seq.body_poses)
+    gt, t = np.asarray(seq.body_poses), seq.t_cam
     spec = StepSpec.create(CFG, seq.imu_noise_model())
-    params, state = _scan.start(spec, seq.imu_noise_model(), seq.T_bc, seq.gravity, seq.t_cam[0], gt[0],
-                                seq.speed_bias(0))
-    t = seq.t_cam
-    frames = _scan.stack_frames(t[0], [(t[j], seq.imu_segment(t[j - 1], t[j]), *seq.frame(j))
-                                       for j in range(1, len(t))],
-                                imu_samples=48, observations=352)  # one shape (program) for both long runs
+    params, state, frames = demo.scan_inputs(seq, list(range(len(t))), spec, observations=352,
+                                             imu_samples=48)  # one shape (program) for both long runs
     marks, programs = [], []
 
     def progress(done, total):
