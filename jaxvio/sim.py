@@ -510,7 +510,7 @@ class SimSequence:
         """
         t = self.t_imu
         if not (t[0] - 1e-9 <= t0 < t1 <= t[-1] + 1e-9):
-            raise ValueError(f"need {t[0]} <= t0 < t1 <= {t[-1]}, got t0={t0}, t1={t1}")
+            raise ValueError(f"imu_segment needs t_imu[0] = {t[0]} <= t0 < t1 <= t_imu[-1] = {t[-1]}, got t0={t0}, t1={t1}")
         acc = self.acc if noisy else self.acc_true
         gyr = self.gyro if noisy else self.gyro_true
         inner = np.nonzero((t > t0 + 1e-9) & (t < t1 - 1e-9))[0]

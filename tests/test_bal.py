@@ -120,9 +120,27 @@ def test_malformed_values(tmp_path):
     bad[1] = "0.5 0 1.0 2.0"
     with pytest.raises(ValueError, match=r"line 2: observation index: '0.5' is not an integer"):
         ds.load(write(tmp_path, "\n".join(bad)))
+    bad[1] = "99999999999999999999 0 1.0 2.0"  # beyond int64 (was an OverflowError)
+    with pytest.raises(ValueError, match=r"line 2: observation index: 99999999999999999999 is out of range"):
+        ds.load(write(tmp_path, "\n".join(bad)))
+    bad = list(lines)
+    bad[30] = "1_0"  # numpy and Python read 10.0
+    with pytest.raises(ValueError, match=r"line 31: point coordinate: '1_0' is not a number"):
+        ds.load(write(tmp_path, "\n".join(bad)))
+    bad = list(lines)
+    bad[29] = "1e400"  # overflows to inf
+    with pytest.raises(ValueError, match=r"line 30: point coordinate 0 of point 2 is not finite \('1e400'\)"):
+        ds.load(write(tmp_path, "\n".join(bad)))
+    bad[29] = "1e300"  # a valid double
+    assert ds.load(write(tmp_path, "\n".join(bad))).points[2, 0] == 1e300
+    bad = list(lines)
+    bad[1] = "\x0c" + bad[1]  # a form feed is whitespace, not a line break: line numbers stay right
+    bad[30] = "x"
+    with pytest.raises(ValueError, match=r"line 31: point coordinate: 'x' is not a number"):
+        ds.load(write(tmp_path, "\n".join(bad)))
     with pytest.raises(ValueError, match=r"line 33: unexpected data after the last point"):
         ds.load(write(tmp_path, "\n".join(lines + ["1.0"])))
-    with pytest.raises(ValueError, match="header"):
+    with pytest.raises(ValueError, match="line 1: the header"):
         ds.load(write(tmp_path, "2 3\n"))
     with pytest.raises(ValueError, match="at least 1"):
         ds.load(write(tmp_path, "0 3 4\n"))

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import re
 from pathlib import Path
 
 import numpy as np
@@ -165,22 +166,38 @@ def test_tolerant_parsing(tmp_path):
 @pytest.mark.parametrize(
     "bad_row, message",
     [
-        ("1403715523927140000,0.1,0.2,abc,9.8,0.0,0.0", "abc"),
-        ("1403715523927140000,0.1,0.2,0.3,9.8,0.0", "columns"),
-        ("1403715523927140000,0.1,0.2,0.3,9.8,0.0,0.0,7.0", "columns"),
-        ("1.403715523927e18,0.1,0.2,0.3,9.8,0.0,0.0", "integer"),
-        ("1403715523927140000,0.1,0.2,nan,9.8,0.0,0.0", "non-finite"),
-        ("1403715523912140000,0.1,0.2,0.3,9.8,0.0,0.0", "not after"),
+        ("1403715523927140000,0.1,0.2,abc,9.8,0.0,0.0", "column 4: cannot parse 'abc' as a number"),
+        ("1403715523927140000,0.1,0.2,0.3,9.8,0.0", "expected 7 columns like the rows above, got 6"),
+        ("1403715523927140000,0.1,0.2,0.3,9.8,0.0,0.0,7.0", "expected 7 columns like the rows above, got 8"),
+        ("1.403715523927e18,0.1,0.2,0.3,9.8,0.0,0.0", "timestamp '1.403715523927e18' is not an integer"),
+        ("1403715523927140000,0.1,0.2,nan,9.8,0.0,0.0", "column 4: non-finite value 'nan'"),
+        ("1403715523927140000,0.1,0.2,1e400,9.8,0.0,0.0", "column 4: non-finite value '1e400'"),
+        ("1403715523927140000,0.1,0.2,1_0,9.8,0.0,0.0", "column 4: cannot parse '1_0' as a number"),
+        ("99999999999999999999,0.1,0.2,0.3,9.8,0.0,0.0", "timestamp 99999999999999999999 is out of the int64 range"),
+        ("1403715523912140000,0.1,0.2,0.3,9.8,0.0,0.0", "timestamp 1403715523912140000 is not after the previous "
+                                                        "one (1403715523922140000)"),
     ],
 )
 def test_malformed_row_names_file_and_line(tmp_path, bad_row, message):
     text = "\n".join([IMU_HEADER, *ROWS, bad_row, ROWS[2].replace("922", "999")]) + "\n"
     p = _write(tmp_path, text)
-    with pytest.raises(ValueError) as e:
+    with pytest.raises(ValueError, match=rf"^{re.escape(str(p))}:5: {re.escape(message)}"):  # the bad row: line 5
         euroc.read_imu(p)
-    msg = str(e.value)
-    assert f"{p}:5:" in msg, msg  # the bad row is line 5 of the file
-    assert message in msg
+
+
+def test_damaged_first_row_is_not_taken_for_a_header(tmp_path):
+    """A letter in the first data row's numbers once made it a "header" that was skipped, silently dropping
+    the row; a header's first field has letters and no digits."""
+    bad = ROWS[0].replace("0.0195476876", "0.01954x76876")
+    p = _write(tmp_path, "\n".join([IMU_HEADER, bad, *ROWS[1:]]) + "\n")
+    with pytest.raises(ValueError, match=rf"^{re.escape(str(p))}:2: column 3: cannot parse '0\.01954x76876'"):
+        euroc.read_imu(p)
+
+
+def test_tum_exponent_stamp_is_exact(tmp_path):
+    """A stamp in exponent notation is converted exactly (it went through float64: 256 ns steps at 1.4e18)."""
+    p = _write(tmp_path, "1.40371552492214e9 0 0 0 0 0 0 1\n1403715524.922140001 0 0 0 0 0 0 1\n", "e.txt")
+    np.testing.assert_array_equal(euroc.read_tum(p).timestamps_ns, [1403715524922140000, 1403715524922140001])
 
 
 def test_malformed_groundtruth_and_empty(tmp_path):
@@ -287,7 +304,8 @@ def test_tum_roundtrip(tmp_path, gt):
     euroc.write_tum(p, gt.t, gt.p, gt.q, header=False)
     back = euroc.read_tum(p)
     np.testing.assert_allclose(back.t, gt.t - gt.t[0], atol=1e-9)
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match=r"write_tum: need timestamps \(N,\), p \(N, 3\), q \(N, 4\); "
+                                         r"got \(3,\), \(360, 3\), \(360, 4\)"):
         euroc.write_tum(p, gt.t[:3], gt.p, gt.q)
 
 

@@ -15,9 +15,12 @@ the origin at the image centre.  The projection model is in :mod:`jaxvio.factors
 
 The file is read as a stream of whitespace-separated tokens (the small gtsam copies
 put blank lines between the blocks, the big files one value per line), but every
-error names the 1-based line of the offending token.  :func:`load` raises
-``ValueError`` on a malformed header, a truncated file, trailing data, a token that
-is not a number, an index out of range and a non-finite value.
+error names the 1-based line of the offending token (``<name>: line <n>: ...``; only
+``\n``, ``\r\n`` and ``\r`` end a line).  :func:`load` raises ``ValueError`` on a
+malformed header, a truncated file, trailing data, a byte that is not printable ASCII
+or whitespace, a token that is not a number (ASCII decimals: ``1_0`` and non-ASCII
+digits are refused), an index out of range or beyond int64, and a non-finite value
+(nan, inf, ``1e400``; ``1e300`` is a valid double).
 
 Five problems ship with jaxvio (``jaxvio/data/bal``, provenance and checksums in its
 README); :func:`shipped` gives their paths::
@@ -31,6 +34,7 @@ from __future__ import annotations
 import bz2
 import dataclasses
 import os
+import re
 from pathlib import Path
 
 import numpy as np
@@ -95,20 +99,44 @@ def shipped(name: str) -> Path:
     return p
 
 
+#: A number token: ASCII digits, optional sign, point and exponent (``1e300`` is valid,
+#: ``1e400`` overflows and is refused as non-finite), or nan / inf (refused as
+#: non-finite).  ``1_000`` and non-ASCII digits, which Python and numpy accept, are not.
+_FLOAT_TOKEN = re.compile(r"[+-]?(?:(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?|nan|inf|infinity)", re.IGNORECASE)
+_INT_TOKEN = re.compile(r"[+-]?[0-9]+")
+_INT64_MAX = 2**63 - 1
+
+
+def _line_of_offset(text: str, offset: int) -> int:
+    return text.count("\n", 0, offset) + 1
+
+
 def _read_text(path: Path) -> str:
     opener = bz2.open if path.suffix == ".bz2" else open
     try:
-        with opener(path, "rt", encoding="ascii") as fh:
-            return fh.read()
-    except (OSError, EOFError, UnicodeDecodeError) as e:  # bad bz2 stream, binary junk
+        with opener(path, "rb") as fh:
+            data = fh.read()
+    except (OSError, EOFError) as e:  # bad bz2 stream
         raise ValueError(f"{path.name}: cannot be read as BAL text ({e})") from e
+    try:
+        return data.decode("ascii")
+    except UnicodeDecodeError as e:  # binary junk
+        before = _newlines(data[: e.start].decode("ascii"))
+        line = _line_of_offset(before, len(before))
+        raise ValueError(f"{path.name}: line {line}: byte 0x{data[e.start]:02x} is not ASCII text; "
+                         "cannot be read as BAL text") from None
+
+
+def _newlines(text: str) -> str:
+    """Universal newlines: ``\r\n`` and ``\r`` become ``\n`` (as text-mode ``open`` does)."""
+    return text.replace("\r\n", "\n").replace("\r", "\n")
 
 
 def _tokens(text: str) -> tuple[list[str], np.ndarray]:
-    """All tokens and the 1-based line number of each."""
+    """All tokens and the 1-based line number of each (only ``\n`` ends a line)."""
     toks: list[str] = []
     counts = []
-    for line in text.splitlines():
+    for line in text.split("\n"):
         parts = line.split()
         toks.extend(parts)
         counts.append(len(parts))
@@ -116,29 +144,49 @@ def _tokens(text: str) -> tuple[list[str], np.ndarray]:
     return toks, line_of
 
 
-def _convert(toks, line_of, start, stop, dtype, what, name):
-    """``toks[start:stop]`` as an array of ``dtype``; a bad token is named with its line."""
+def _convert(toks, line_of, start, stop, dtype, what, name, strict=False):
+    """``toks[start:stop]`` as an array of ``dtype``; a bad token is named with its line.
+
+    ``strict``: check every token against the number syntax (needed when the text has
+    characters other than digits, signs, points, exponents and whitespace, which
+    numpy's own conversion would accept in ``1_000`` or non-ASCII digits).
+    """
     chunk = toks[start:stop]
+    is_int = dtype is np.int64
+    pattern = _INT_TOKEN if is_int else _FLOAT_TOKEN
+
+    def check(i, tok):
+        if not pattern.fullmatch(tok):
+            kind = "an integer" if is_int else "a number"
+            raise ValueError(f"{name}: line {line_of[start + i]}: {what}: {tok!r} is not {kind}")
+        if is_int and abs(int(tok)) > _INT64_MAX:
+            raise ValueError(f"{name}: line {line_of[start + i]}: {what}: {tok} is out of range")
+
+    if strict:
+        for i, tok in enumerate(chunk):
+            check(i, tok)
     try:
         return np.array(chunk, dtype=dtype)
     except (ValueError, OverflowError):
-        conv = int if dtype is np.int64 else float
         for i, tok in enumerate(chunk):
-            try:
-                conv(tok)
-            except (ValueError, OverflowError):
-                kind = "an integer" if conv is int else "a number"
-                raise ValueError(f"{name}: line {line_of[start + i]}: {what}: {tok!r} is not {kind}") from None
+            check(i, tok)
         raise
 
 
 def parse(text: str, name: str = "<string>") -> BALData:
     """Parse the text of a BAL file (see :func:`load`)."""
+    text = _newlines(text)
+    odd = re.search(r"[^\x20-\x7e\t\n\v\f]", text)
+    if odd:
+        raise ValueError(f"{name}: line {_line_of_offset(text, odd.start())}: character {odd.group()!r} "
+                         "has no place in BAL text (numbers and whitespace)")
+    strict = re.search(r"[^0-9eE+\-.\s]", text) is not None  # letters (nan, inf, garbage), '_', ...
     toks, line_of = _tokens(text)
     if len(toks) < 3:
-        raise ValueError(f"{name}: the header 'n_cameras n_points n_observations' is missing or incomplete "
-                         f"(found {len(toks)} token(s))")
-    header = _convert(toks, line_of, 0, 3, np.int64, "header 'n_cameras n_points n_observations'", name)
+        line = int(line_of[-1]) if toks else 1
+        raise ValueError(f"{name}: line {line}: the header 'n_cameras n_points n_observations' is missing or "
+                         f"incomplete (found {len(toks)} token(s))")
+    header = _convert(toks, line_of, 0, 3, np.int64, "header 'n_cameras n_points n_observations'", name, strict)
     C, P, K = (int(v) for v in header)
     if C < 1 or P < 1 or K < 1:
         raise ValueError(f"{name}: line {line_of[0]}: header gives {C} cameras, {P} points, {K} observations; "
@@ -166,11 +214,12 @@ def parse(text: str, name: str = "<string>") -> BALData:
     idx_pos = o0 + (4 * np.arange(K)[:, None] + np.arange(2)).ravel()
     uv_pos = idx_pos + 2
     idx_toks = [toks[i] for i in idx_pos]
-    idx = _convert(idx_toks, line_of[idx_pos], 0, len(idx_toks), np.int64, "observation index", name).reshape(K, 2)
+    idx = _convert(idx_toks, line_of[idx_pos], 0, len(idx_toks), np.int64, "observation index", name,
+                   strict).reshape(K, 2)
     uv_toks = [toks[i] for i in uv_pos]
-    uv = _convert(uv_toks, line_of[uv_pos], 0, len(uv_toks), np.float64, "observation", name).reshape(K, 2)
-    cams = _convert(toks, line_of, c0, p0, np.float64, "camera parameter", name).reshape(C, CAMERA_DIM)
-    pts = _convert(toks, line_of, p0, expected, np.float64, "point coordinate", name).reshape(P, POINT_DIM)
+    uv = _convert(uv_toks, line_of[uv_pos], 0, len(uv_toks), np.float64, "observation", name, strict).reshape(K, 2)
+    cams = _convert(toks, line_of, c0, p0, np.float64, "camera parameter", name, strict).reshape(C, CAMERA_DIM)
+    pts = _convert(toks, line_of, p0, expected, np.float64, "point coordinate", name, strict).reshape(P, POINT_DIM)
 
     for col, n, label in ((0, C, "camera"), (1, P, "point")):
         bad = np.flatnonzero((idx[:, col] < 0) | (idx[:, col] >= n))

@@ -13,7 +13,9 @@
 * :func:`read_sensor_yaml` — ASL ``sensor.yaml`` (OpenCV-style YAML with a
   ``%YAML:1.0`` first line): ``T_BS`` (4×4, from its row-major ``data:`` list),
   ``rate_hz``, the IMU noise model and the camera intrinsics.  A small parser for the
-  subset of YAML these files use is built in (PyYAML is not a dependency).
+  subset of YAML these files use is built in (PyYAML is not a dependency); text
+  outside the subset, or that YAML itself would refuse, raises ``ValueError`` with
+  the line.
 * :func:`read_tum` / :func:`write_tum` — TUM RGB-D trajectories,
   ``timestamp tx ty tz qx qy qz qw`` (seconds; quaternion scalar *last*).
 
@@ -29,13 +31,18 @@ Quaternions are returned as stored in jaxvio's order ``[w, x, y, z]`` (converted
 ``xyzw`` for TUM) and are not renormalized: the files carry 6 decimals.
 ``poses`` gives ``[p, q]`` (N, 7) with unit quaternions.
 
-Parsing is tolerant of ``#`` comment lines, blank lines, a header line without ``#``,
-spaces around fields and CRLF line endings.  A malformed row raises ``ValueError``
-naming the file and the 1-based line number.
+Parsing is tolerant of ``#`` comment lines, blank lines, a header line without ``#``
+(a first line whose first field has letters and no digit), spaces and tabs around
+fields and CRLF line endings.  Numbers are ASCII decimals (sign, point, exponent) with
+a finite float64 value: ``1e300`` is read, ``1e400``, nan, inf, ``1_0`` and non-ASCII
+digits are refused; timestamps must fit int64 nanoseconds.  A malformed row, a byte
+that is not UTF-8 or a file without data rows raises ``ValueError`` naming the file
+and the 1-based line number (``<file>:<line>: ...``).
 """
 
 from __future__ import annotations
 
+import decimal
 import math
 import os
 import re
@@ -216,56 +223,103 @@ class SensorConfig:
 # ---------------------------------------------------------------------------
 
 
+_LINE_BREAK = re.compile(r"\r\n|\r|\n")  # universal newlines, as ``open(newline=None)``
+#: A number in a data field: ASCII decimal digits with an optional sign, point and
+#: exponent (``1e300`` is valid; ``1e400`` overflows to inf and is refused), or the
+#: words nan / inf / infinity (recognized so that they are refused as non-finite).
+#: Not accepted, although Python's ``float`` takes them: ``1_000``, non-ASCII digits,
+#: surrounding control characters.
+_NUMBER = re.compile(r"[+-]?(?:(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?|nan|inf|infinity)", re.IGNORECASE)
+_INT64_MIN, _INT64_MAX = -(2**63), 2**63 - 1
+_NUMERIC_ROW = re.compile(r"[0-9eE+\-.,\t ]*")  # a row of only these needs no per-field syntax check
+
+
+def _split_lines(text: str) -> list[str]:
+    lines = _LINE_BREAK.split(text)
+    if lines and lines[-1] == "":
+        lines.pop()  # the final newline ends the last line; it does not start another
+    return lines
+
+
+def _read_text(path: PathLike) -> str:
+    """The file as text (UTF-8); undecodable bytes raise ``ValueError`` naming the line."""
+    with open(path, "rb") as f:
+        data = f.read()
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        lineno = len(_LINE_BREAK.split(data[: e.start].decode("utf-8")))
+        raise ValueError(f"{path}:{lineno}: byte 0x{data[e.start]:02x} is not UTF-8 text; "
+                         "the file is damaged or not a text file") from None
+
+
 def _read_lines(path: PathLike) -> list[str]:
-    with open(path, "r", encoding="utf-8", newline=None) as f:  # universal newlines
-        return f.read().splitlines()
+    """The lines of a text file (``\n``, ``\r\n`` or ``\r`` end a line; nothing else does)."""
+    return _split_lines(_read_text(path))
 
 
 def _parse_int(tok: str, path, lineno) -> int:
-    tok = tok.strip()
-    if not re.fullmatch(r"[+-]?\d+", tok):
+    tok = tok.strip(" \t")
+    if not re.fullmatch(r"[+-]?[0-9]+", tok):
         raise ValueError(f"{path}:{lineno}: timestamp {tok!r} is not an integer number of nanoseconds")
-    return int(tok)
+    v = int(tok)
+    if not _INT64_MIN <= v <= _INT64_MAX:
+        raise ValueError(f"{path}:{lineno}: timestamp {tok} is out of the int64 range of nanoseconds")
+    return v
 
 
-def _parse_float(tok: str, path, lineno, col) -> float:
+def _parse_float(tok: str, path, lineno, col, strict: bool = True) -> float:
+    """``strict=False`` skips the syntax check, for a row of only number characters
+    (:data:`_NUMERIC_ROW`), where ``float`` accepts exactly :data:`_NUMBER`."""
+    tok = tok.strip(" \t")
     try:
+        if strict and not _NUMBER.fullmatch(tok):
+            raise ValueError
         x = float(tok)
     except ValueError:
-        raise ValueError(f"{path}:{lineno}: column {col + 1}: cannot parse {tok.strip()!r} as a number") from None
+        raise ValueError(f"{path}:{lineno}: column {col + 1}: cannot parse {tok!r} as a number") from None
     if not math.isfinite(x):
-        raise ValueError(f"{path}:{lineno}: column {col + 1}: non-finite value {tok.strip()!r}")
+        raise ValueError(f"{path}:{lineno}: column {col + 1}: non-finite value {tok!r} "
+                         "(nan, inf, or beyond the float64 range)")
     return x
 
 
-def _looks_like_header(line: str) -> bool:
-    return re.search(r"[A-DF-Za-df-z_]", line) is not None  # letters other than an exponent 'e'
+def _looks_like_header(first_field: str) -> bool:
+    """A header's first field has a letter and no digit (``#timestamp [ns]``, ``time(ns)``);
+    a damaged number such as ``14037x5523`` keeps its digits and is a data row."""
+    return re.search(r"[A-Za-z_]", first_field) is not None and re.search(r"[0-9]", first_field) is None
+
+
+def _split_fields(s: str, sep: str | None) -> list[str]:
+    if sep is None:
+        return re.split(r"[ \t]+", s)
+    toks = [t.strip(" \t") for t in s.split(sep)]
+    if toks and toks[-1] == "":  # tolerate a trailing separator
+        toks = toks[:-1]
+    return toks
 
 
 def _read_table(path: PathLike, ncols: tuple[int, ...], sep: str | None, int_first: bool):
     """Rows of a numeric table: ``(first_column, rest (N, ncols − 1), n_columns)``.
 
     Blank lines and ``#`` lines are skipped, and so is a first content line that
-    looks like a header.  Every row must have the same number of columns, one of
-    ``ncols``.
+    looks like a header (:func:`_looks_like_header`).  Every row must have the same
+    number of columns, one of ``ncols``.
     """
     path = str(path)
     firsts, rows = [], []
     width = None
     seen_content = False
-    for lineno, line in enumerate(_read_lines(path), start=1):
-        s = line.strip()
+    lines = _read_lines(path)
+    for lineno, line in enumerate(lines, start=1):
+        s = line.strip(" \t")
         if not s or s.startswith("#"):
             continue
+        toks = _split_fields(s, sep)
         if not seen_content:
             seen_content = True
-            if _looks_like_header(s):
+            if _looks_like_header(toks[0]):
                 continue
-        toks = s.split(sep)
-        if sep is not None:
-            toks = [t.strip() for t in toks]
-            if toks and toks[-1] == "":  # tolerate a trailing separator
-                toks = toks[:-1]
         n = len(toks)
         if width is None:
             if n not in ncols:
@@ -275,10 +329,12 @@ def _read_table(path: PathLike, ncols: tuple[int, ...], sep: str | None, int_fir
         elif n != width:
             raise ValueError(f"{path}:{lineno}: expected {width} columns like the rows above, got {n}")
         firsts.append(_parse_int(toks[0], path, lineno) if int_first else toks[0])
-        rows.append([_parse_float(tok, path, lineno, c) for c, tok in enumerate(toks[1:], start=1)])
+        strict = _NUMERIC_ROW.fullmatch(s) is None
+        rows.append([_parse_float(tok, path, lineno, c, strict) for c, tok in enumerate(toks[1:], start=1)])
         rows[-1].append(lineno)
     if width is None:
-        raise ValueError(f"{path}: no data rows")
+        raise ValueError(f"{path}:{max(len(lines), 1)}: no data rows (the file ends at line {len(lines)} with only "
+                         "comments, blank lines or a header)")
     data = np.asarray(rows, dtype=np.float64)
     return firsts, data[:, :-1], data[:, -1].astype(np.int64), width
 
@@ -286,14 +342,17 @@ def _read_table(path: PathLike, ncols: tuple[int, ...], sep: str | None, int_fir
 def _timestamps(values, path, linenos, t0_ns, check_monotonic):
     ts = np.asarray(values, dtype=np.int64)
     if check_monotonic and ts.shape[0] > 1:
-        bad = np.nonzero(np.diff(ts) <= 0)[0]
+        bad = np.nonzero(ts[1:] <= ts[:-1])[0]  # not np.diff: it wraps around for stamps far apart
         if bad.size:
             i = int(bad[0]) + 1
             raise ValueError(
                 f"{path}:{linenos[i]}: timestamp {ts[i]} is not after the previous one ({ts[i - 1]})"
             )
     t0 = int(ts[0]) if t0_ns is None else int(t0_ns)
-    t = (ts - np.int64(t0)).astype(np.float64) / 1e9
+    if _INT64_MIN <= int(ts.min()) - t0 and int(ts.max()) - t0 <= _INT64_MAX:
+        t = (ts - np.int64(t0)).astype(np.float64) / 1e9
+    else:  # the differences overflow int64: exact integers in Python, then float
+        t = np.array([float(int(s) - t0) for s in ts], dtype=np.float64) / 1e9
     return ts, t, t0
 
 
@@ -303,7 +362,8 @@ def _check_quaternions(q: np.ndarray, path, linenos, order: str) -> None:
     Files carry 6-9 digits (EuRoC ground truth is off unit norm by up to 2e-5); a
     norm far from 1 means a wrong column layout or a broken row, not round-off.
     """
-    norms = np.linalg.norm(q, axis=1)
+    with np.errstate(over="ignore"):  # a huge component: the norm is inf, and refused below
+        norms = np.linalg.norm(q, axis=1)
     bad = np.flatnonzero(np.abs(norms - 1.0) > 1e-3)
     if bad.size:
         i = int(bad[0])
@@ -345,19 +405,23 @@ def read_groundtruth(path: PathLike, t0_ns: int | None = None, check_monotonic: 
 
 
 def _seconds_to_ns(tok: str, path, lineno) -> int:
-    m = re.fullmatch(r"([+-]?)(\d*)(?:\.(\d*))?", tok)
+    m = re.fullmatch(r"([+-]?)([0-9]*)(?:\.([0-9]*))?", tok)
     if m is None or (m.group(2) == "" and not m.group(3)):
-        # fall back for exponent notation (rare in TUM files); exact to float precision
-        x = _parse_float(tok, path, lineno, 0)
-        return int(round(x * 1e9))
-    sign = -1 if m.group(1) == "-" else 1
-    whole = int(m.group(2) or "0")
-    frac = (m.group(3) or "")[:9].ljust(9, "0")
-    rest = (m.group(3) or "")[9:]
-    ns = whole * 1_000_000_000 + int(frac)
-    if rest and rest[0] >= "5":
-        ns += 1
-    return sign * ns
+        # exponent notation (rare in TUM files): checked as a number, then converted exactly
+        _parse_float(tok, path, lineno, 0)
+        ns = int((decimal.Decimal(tok) * 1_000_000_000).to_integral_value(rounding=decimal.ROUND_HALF_UP))
+    else:
+        sign = -1 if m.group(1) == "-" else 1
+        whole = int(m.group(2) or "0")
+        frac = (m.group(3) or "")[:9].ljust(9, "0")
+        rest = (m.group(3) or "")[9:]
+        ns = whole * 1_000_000_000 + int(frac)
+        if rest and rest[0] >= "5":
+            ns += 1
+        ns *= sign
+    if not _INT64_MIN <= ns <= _INT64_MAX:
+        raise ValueError(f"{path}:{lineno}: timestamp {tok} s is out of the int64 range of nanoseconds")
+    return ns
 
 
 def read_tum(path: PathLike, t0_ns: int | None = None, check_monotonic: bool = True) -> TumTrajectory:
@@ -403,25 +467,50 @@ def write_tum(path: PathLike, timestamps, p, q, *, header: bool = True, digits: 
 # A minimal YAML subset (OpenCV / ASL sensor.yaml files)
 # ---------------------------------------------------------------------------
 
+#: Characters YAML does not allow in a document (C0/C1 controls but tab, the
+#: Unicode line separators); they are refused with the line instead of being
+#: taken as part of a value or, as ``str.splitlines`` would, as line breaks.
+_YAML_BAD_CHAR = re.compile(r"[\x00-\x08\x0b\x0c\x0e-\x1f\x7f-\x9f\u2028\u2029\ufffe\uffff]")
+#: Characters that cannot start a plain (unquoted) key or value in YAML.
+_YAML_INDICATORS = set("-?:,[]{}#&*!|>'\"%@`")
+_YAML_DECIMAL = re.compile(r"[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
 
-def _strip_comment(line: str) -> str:
-    # A '#' starts a comment at the line start or after whitespace, outside quotes.
+
+def _comment_start(line: str) -> int:
+    """Index of the '#' that starts the line's comment (``len(line)`` if none).
+
+    A '#' starts a comment at the line start or after whitespace, outside quotes.  A
+    quote opens a quoted scalar only where a scalar starts (after ': ', '[', ',' or at
+    the line start); elsewhere, as in YAML, it is an ordinary character.
+    """
     quote = None
     for i, ch in enumerate(line):
         if quote:
             if ch == quote:
                 quote = None
-        elif ch in "'\"":
+        elif ch in "'\"" and line[:i].rstrip(" ")[-1:] in ("", ":", "[", ","):
             quote = ch
         elif ch == "#" and (i == 0 or line[i - 1] in " \t"):
-            return line[:i].rstrip()
-    return line.rstrip()
+            return i
+    return len(line)
 
 
-def _scalar(tok: str) -> Any:
-    s = tok.strip()
-    if len(s) >= 2 and s[0] == s[-1] and s[0] in "'\"":
+def _strip_comment(line: str) -> str:
+    return line[: _comment_start(line)].rstrip(" \t")
+
+
+def _scalar(tok: str, path="<string>", lineno=0) -> Any:
+    s = tok.strip(" ")
+    if s[:1] in ("'", '"'):
+        q = s[0]
+        if len(s) < 2 or s[-1] != q or q in s[1:-1] or "\\" in s[1:-1]:
+            raise ValueError(f"{path}:{lineno}: malformed quoted string {s!r} (one quote at each end, "
+                             "no quotes or backslashes inside)")
         return s[1:-1]
+    if s[:1] in _YAML_INDICATORS and not (s[:1] == "-" and s[1:2] not in ("", " ")):
+        raise ValueError(f"{path}:{lineno}: {s!r} starts with the YAML indicator {s[0]!r}; quote the value")
+    if ": " in s or s.endswith(":"):
+        raise ValueError(f"{path}:{lineno}: ':' inside the value {s!r}; quote the value")
     low = s.lower()
     if low in ("true", "yes", "on"):
         return True
@@ -429,134 +518,200 @@ def _scalar(tok: str) -> Any:
         return False
     if low in ("null", "~", ""):
         return None
-    if re.fullmatch(r"[+-]?\d+", s):
+    if re.fullmatch(r"[+-]?[0-9]+", s):
         return int(s)
-    try:
-        return float(s)
-    except ValueError:
-        return s
+    if _YAML_DECIMAL.fullmatch(s):
+        return float(s)  # may overflow to inf; read_sensor_yaml refuses that
+    return s
 
 
 def _flow_list(text: str, path, lineno) -> list:
-    inner = text.strip()
+    inner = text.strip(" ")
     if not (inner.startswith("[") and inner.endswith("]")):
-        raise ValueError(f"{path}:{lineno}: malformed list {text.strip()!r}")
-    inner = inner[1:-1].strip()
+        raise ValueError(f"{path}:{lineno}: malformed list {text.strip(' ')!r}")
+    inner = inner[1:-1].strip(" ")
     if "[" in inner or "]" in inner:
         raise ValueError(f"{path}:{lineno}: nested lists are not supported")
     if not inner:
         return []
-    return [_scalar(x) for x in inner.split(",")]
+    items = inner.split(",")
+    if any(not x.strip(" ") for x in items):
+        raise ValueError(f"{path}:{lineno}: empty item in the list {text.strip(' ')!r}")
+    return [_scalar(x, path, lineno) for x in items]
 
 
 def parse_yaml(text: str, path: str = "<string>") -> dict:
     """Parse the YAML subset of ASL/OpenCV sensor files into a dict.
 
     Supported: ``%`` directives and ``---`` (skipped), ``#`` comments, block
-    mappings nested by indentation, scalars (int, float, bool, null, plain or
-    quoted strings) and flow lists ``[a, b, ...]`` that may span several lines.
-    Anything else raises ``ValueError`` naming the line.
+    mappings nested by indentation (spaces), scalars (int, float, bool, null, plain or
+    quoted strings without escapes) and flow lists ``[a, b, ...]`` that may span
+    several lines.  Anything else raises ``ValueError`` naming the line (tabs
+    outside comments, control characters, YAML indicators that start a value).
     """
+    return _parse_yaml(text, path)[0]
+
+
+def _parse_yaml(text: str, path: str) -> tuple[dict, dict]:
+    """``(mapping, lines)``: ``lines`` maps each key path (a tuple) to its 1-based line."""
     root: dict = {}
-    stack: list[tuple[int, dict]] = [(-1, root)]  # (indent of keys, mapping)
-    pending: tuple[int, dict, str] | None = None  # key waiting for its nested mapping
-    lines = text.splitlines()
+    where: dict[tuple, int] = {}
+    stack: list[tuple[int, dict, tuple]] = [(-1, root, ())]  # (indent of keys, mapping, key path)
+    pending: tuple[int, dict, str, tuple] | None = None  # key waiting for its nested mapping
+    lines = _split_lines(text)
+    for n, raw in enumerate(lines, start=1):
+        bad = _YAML_BAD_CHAR.search(raw)
+        if bad:
+            raise ValueError(f"{path}:{n}: control character {bad.group()!r} (column {bad.start() + 1}) "
+                             "is not allowed in YAML")
+        if "\t" in raw[: _comment_start(raw)]:
+            raise ValueError(f"{path}:{n}: tab character; YAML indents and separates with spaces")
     i = 0
+    ended = False  # after '...'
     while i < len(lines):
         lineno = i + 1
-        raw = lines[i].replace("\t", "    ")
+        raw = lines[i]
         i += 1
-        if raw.lstrip().startswith("%") or raw.strip() in ("---", "..."):
+        if lineno == 1 and re.fullmatch(r"%YAML[: ]1\.[0-9]+ *", raw):  # OpenCV's '%YAML:1.0' first line
+            continue
+        if raw.startswith("%"):
+            raise ValueError(f"{path}:{lineno}: {raw.strip(' ')!r}: the only directive supported is "
+                             "'%YAML:1.0' on the first line")
+        if raw.rstrip(" ") in ("---", "..."):
+            if where or ended:  # one document: '---' before it, '...' after it
+                raise ValueError(f"{path}:{lineno}: {raw.strip(' ')!r} after the content; one YAML document "
+                                 "per file")
+            ended = raw.rstrip(" ") == "..."
             continue
         line = _strip_comment(raw)
-        if not line.strip():
+        if not line.strip(" "):
             continue
+        if ended:
+            raise ValueError(f"{path}:{lineno}: content after the document end '...'")
         indent = len(line) - len(line.lstrip(" "))
-        body = line.strip()
-        if body.startswith("- "):
+        body = line.strip(" ")
+        if body.startswith("- ") or body == "-":
             raise ValueError(f"{path}:{lineno}: block sequences are not supported")
-        m = re.fullmatch(r"([^:\s][^:]*?)\s*:(?:\s+(.*))?", body)
-        if m is None:
+        m = re.fullmatch(r"([^: ][^:]*?) *:(?: +(.*))?", body)
+        if m is None or m.group(1)[0] in _YAML_INDICATORS:
             raise ValueError(f"{path}:{lineno}: expected 'key: value', got {body!r}")
-        key, value = m.group(1).strip(), (m.group(2) or "").strip()
+        key, value = m.group(1).strip(" "), (m.group(2) or "").strip(" ")
         if pending is not None:
-            p_indent, p_map, p_key = pending
+            p_indent, p_map, p_key, p_where = pending
             pending = None
             if indent > p_indent:
                 child: dict = {}
                 p_map[p_key] = child
-                stack.append((indent, child))
+                stack.append((indent, child, p_where))
             else:
                 p_map[p_key] = None
         while stack and indent < stack[-1][0]:
             stack.pop()
         if not stack or indent != stack[-1][0]:
             if stack and stack[-1][0] == -1 and len(stack) == 1:
-                stack[-1] = (indent, root)  # first key fixes the top-level indent
+                stack[-1] = (indent, root, ())  # first key fixes the top-level indent
             else:
                 raise ValueError(f"{path}:{lineno}: inconsistent indentation")
-        mapping = stack[-1][1]
+        mapping, prefix = stack[-1][1], stack[-1][2]
         if key in mapping:
             raise ValueError(f"{path}:{lineno}: duplicate key {key!r}")
+        where[prefix + (key,)] = lineno
         if value == "":
             mapping[key] = None
-            pending = (indent, mapping, key)
+            pending = (indent, mapping, key, prefix + (key,))
         elif value.startswith("["):
             start = lineno
             while value.count("[") > value.count("]"):
                 if i >= len(lines):
                     raise ValueError(f"{path}:{start}: unterminated list for key {key!r}")
-                value += " " + _strip_comment(lines[i]).strip()
+                value += " " + _strip_comment(lines[i]).strip(" ")
                 i += 1
             mapping[key] = _flow_list(value, path, start)
         elif value.startswith("{"):
             raise ValueError(f"{path}:{lineno}: flow mappings are not supported")
         else:
-            mapping[key] = _scalar(value)
-    return root
+            mapping[key] = _scalar(value, path, lineno)
+    return root, where
 
 
-def _opt_float(d: dict, key: str, path) -> float | None:
+def _is_number(v) -> bool:
+    """An int or float (not a bool) with a finite float64 value (a 400-digit int has none)."""
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        return False
+    try:
+        return math.isfinite(float(v))
+    except OverflowError:
+        return False
+
+
+def _opt_float(d: dict, key: str, path, where: dict, minimum: float = -math.inf,
+               strict: bool = False) -> float | None:
     if key not in d or d[key] is None:
         return None
     v = d[key]
-    if isinstance(v, bool) or not isinstance(v, (int, float)):
-        raise ValueError(f"{path}: {key} must be a number, got {v!r}")
+    if not _is_number(v) or v < minimum or (strict and v == minimum):
+        bound = f" {'>' if strict else '>='} {minimum:g}" if minimum > -math.inf else ""
+        raise ValueError(f"{path}:{where.get((key,), 0)}: {key} must be a finite number{bound}, got {v!r}")
     return float(v)
 
 
-def _matrix(d: Any, key: str, path) -> np.ndarray:
+def _number_list(d: dict, key: str, path, where: dict, length: int | None = None,
+                 integer: bool = False) -> list | None:
+    if key not in d or d[key] is None:
+        return None
+    v = d[key]
+    ok = isinstance(v, list) and all(_is_number(x) and (not integer or (isinstance(x, int) and x >= 1)) for x in v)
+    if not ok or (length is not None and len(v) != length):
+        what = "positive integers" if integer else "finite numbers"
+        n = f"{length} " if length is not None else ""
+        raise ValueError(f"{path}:{where.get((key,), 0)}: {key} must be a list of {n}{what}, got {v!r}")
+    return v
+
+
+def _matrix(d: Any, key: str, path, where: dict) -> np.ndarray:
+    line = where.get((key,), 0)
     if not isinstance(d, dict) or "data" not in d:
-        raise ValueError(f"{path}: {key} must be a mapping with rows, cols and data")
+        raise ValueError(f"{path}:{line}: {key} must be a mapping with rows, cols and data")
     data = d["data"]
-    if not isinstance(data, list) or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in data):
-        raise ValueError(f"{path}: {key}.data must be a list of numbers")
+    if not isinstance(data, list) or not all(_is_number(x) for x in data):
+        raise ValueError(f"{path}:{where.get((key, 'data'), line)}: {key}.data must be a list of finite numbers")
     rows, cols = d.get("rows", 4), d.get("cols", 4)
-    if (rows, cols) != (4, 4) or len(data) != 16:
-        raise ValueError(f"{path}: {key} must be 4x4 with 16 values, got rows={rows}, cols={cols}, {len(data)} values")
+    if not (type(rows) is int and type(cols) is int and (rows, cols) == (4, 4) and len(data) == 16):
+        raise ValueError(f"{path}:{line}: {key} must be 4x4 with 16 values, got rows={rows}, cols={cols}, "
+                         f"{len(data)} values")
     return np.asarray(data, dtype=np.float64).reshape(4, 4)
 
 
 def read_sensor_yaml(path: PathLike) -> SensorConfig:
-    """Read an ASL ``sensor.yaml`` (IMU, camera, ground truth or body file)."""
+    """Read an ASL ``sensor.yaml`` (IMU, camera, ground truth or body file).
+
+    Checked, with the file and line of the key on error: ``T_BS`` 4×4 finite
+    numbers; ``rate_hz`` finite and > 0; the four noise values finite and >= 0;
+    ``resolution`` two positive integers; ``intrinsics`` four finite numbers;
+    ``distortion_coefficients`` finite numbers.  Other keys are kept in ``raw`` as
+    parsed.
+    """
     path = str(path)
-    with open(path, "r", encoding="utf-8") as f:
-        d = parse_yaml(f.read(), path)
-    T_BS = _matrix(d["T_BS"], "T_BS", path) if "T_BS" in d else None
-    res = d.get("resolution")
-    intr = d.get("intrinsics")
-    dist = d.get("distortion_coefficients")
+    text = _read_text(path)
+    d, where = _parse_yaml(text, path)
+    if not d:
+        raise ValueError(f"{path}:{max(len(_split_lines(text)), 1)}: no 'key: value' entries up to the end of the "
+                         "file; a sensor.yaml needs at least sensor_type or T_BS")
+    T_BS = _matrix(d["T_BS"], "T_BS", path, where) if "T_BS" in d else None
+    res = _number_list(d, "resolution", path, where, 2, integer=True)
+    intr = _number_list(d, "intrinsics", path, where, 4)
+    dist = _number_list(d, "distortion_coefficients", path, where)
+    noise = {k: _opt_float(d, k, path, where, 0.0) for k in (
+        "gyroscope_noise_density", "gyroscope_random_walk", "accelerometer_noise_density",
+        "accelerometer_random_walk")}
     return SensorConfig(
         raw=d,
         path=path,
         sensor_type=d.get("sensor_type"),
         comment=None if d.get("comment") is None else str(d.get("comment")),
         T_BS=T_BS,
-        rate_hz=_opt_float(d, "rate_hz", path),
-        gyroscope_noise_density=_opt_float(d, "gyroscope_noise_density", path),
-        gyroscope_random_walk=_opt_float(d, "gyroscope_random_walk", path),
-        accelerometer_noise_density=_opt_float(d, "accelerometer_noise_density", path),
-        accelerometer_random_walk=_opt_float(d, "accelerometer_random_walk", path),
+        rate_hz=_opt_float(d, "rate_hz", path, where, 0.0, strict=True),
+        **noise,
         resolution=None if res is None else tuple(int(x) for x in res),
         intrinsics=None if intr is None else np.asarray(intr, dtype=np.float64),
         camera_model=d.get("camera_model"),

@@ -502,7 +502,10 @@ def lre_per_parameter(estimate, certified, max_digits: float = LRE_MAX_DIGITS) -
     b = np.asarray(estimate, dtype=np.float64).reshape(-1)
     c = np.asarray(certified, dtype=np.float64).reshape(-1)
     if b.shape != c.shape:
-        raise ValueError(f"estimate has shape {b.shape}, certified has shape {c.shape}")
+        raise ValueError(
+            f"estimate and certified must have the same shape (one value per parameter), "
+            f"got estimate {b.shape} and certified {c.shape}"
+        )
     err = np.abs(b - c)
     denom = np.where(c != 0.0, np.abs(c), 1.0)
     with np.errstate(divide="ignore", invalid="ignore"):

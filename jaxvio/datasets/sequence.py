@@ -146,21 +146,23 @@ def read_frame_times(path: PathLike) -> np.ndarray:
     path = str(path)
     stamps, linenos = [], []
     seen_content = False
-    for lineno, line in enumerate(euroc._read_lines(path), start=1):
-        s = line.strip()
+    lines = euroc._read_lines(path)
+    for lineno, line in enumerate(lines, start=1):
+        s = line.strip(" \t")
         if not s or s.startswith("#"):
             continue
-        first = s.split(",")[0].strip()
+        toks = euroc._split_fields(s, ",")
         if not seen_content:
             seen_content = True
-            if euroc._looks_like_header(first):
+            if euroc._looks_like_header(toks[0]):
                 continue
-        if len(s.split(",")) > 2:
-            raise ValueError(f"{path}:{lineno}: expected 'timestamp [ns], filename', got {len(s.split(','))} columns")
-        stamps.append(euroc._parse_int(first, path, lineno))
+        if len(toks) > 2:
+            raise ValueError(f"{path}:{lineno}: expected 'timestamp [ns], filename', got {len(toks)} columns")
+        stamps.append(euroc._parse_int(toks[0], path, lineno))
         linenos.append(lineno)
     if not stamps:
-        raise ValueError(f"{path}: no frame rows")
+        raise ValueError(f"{path}:{max(len(lines), 1)}: no frame rows (the file ends at line {len(lines)} with only "
+                         "comments, blank lines or a header)")
     ts, _, _ = euroc._timestamps(stamps, path, linenos, None, True)
     return ts
 
@@ -183,7 +185,7 @@ def read_features(path: PathLike, cam_timestamps_ns: np.ndarray) -> Features:
         i = int(np.argmin(ok))
         raise ValueError(f"{path}:{linenos[i]}: timestamp {ts[i]} is not a frame time of cam0/data.csv")
     ids = x[:, 0]
-    bad = (ids != np.round(ids)) | (ids < 0)
+    bad = (ids != np.round(ids)) | (ids < 0) | (ids > 2.0**53)  # beyond 2**53 floats skip integers
     if bad.any():
         i = int(np.argmax(bad))
         raise ValueError(f"{path}:{linenos[i]}: landmark_id {float(ids[i]):g} is not a non-negative integer")
