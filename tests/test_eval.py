@@ -425,60 +425,66 @@ def test_rpe_invariant_to_rigid_world_transform(rng):
 
 # --------------------------------------------------------------------- bad input
 def test_bad_inputs_raise_value_error_naming_argument():
+    """Each bad input raises ValueError for its own reason.
+
+    Every pattern is anchored at the start of the message and holds the argument's name and
+    what is wrong with it, so a call that raises because another check fires first (or with
+    the other argument's name) fails.
+    """
     ref = square_path()
     est = ref.copy()
-    with pytest.raises(ValueError, match="ref_poses"):
+    with pytest.raises(ValueError, match=r"^ref_poses has 39 rows but est_poses has 40; associate"):
         ev.ate(est, ref[:-1])
-    with pytest.raises(ValueError, match="est_poses"):
+    with pytest.raises(ValueError, match=r"^est_poses must have shape \(N, 7\) .*got \(40, 6\)$"):
         ev.ate(est[:, :6], ref)
-    with pytest.raises(ValueError, match="ref_poses"):
+    with pytest.raises(ValueError, match=r"^ref_poses has 5 rows but est_poses has 40; associate"):
         ev.rpe(est, ref[:5])
     bad = est.copy()
     bad[3, 1] = np.nan
-    with pytest.raises(ValueError, match="est_poses.*non-finite"):
+    with pytest.raises(ValueError, match=r"^est_poses contains non-finite values \(NaN or inf\), the first at index \(3, 1\)$"):
         ev.ate(bad, ref)
     bad = ref.copy()
     bad[2, 4] = np.inf
-    with pytest.raises(ValueError, match="ref_poses.*non-finite"):
+    with pytest.raises(ValueError, match=r"^ref_poses contains non-finite values \(NaN or inf\), the first at index \(2, 4\)$"):
         ev.rpe(est, bad)
-    with pytest.raises(ValueError, match="at least 3"):
+    with pytest.raises(ValueError, match=r"^est_poses: alignment needs at least 3 poses/points, got 2$"):
         ev.ate(est[:2], ref[:2], align="se3")
     ev.ate(est[:2], ref[:2], align="none")  # no alignment: two poses are fine
-    with pytest.raises(ValueError, match="at least 3"):
+    with pytest.raises(ValueError, match=r"^X: alignment needs at least 3 poses/points, got 2$"):
         ev.align_sim3(est[:2, :3], ref[:2, :3])
-    with pytest.raises(ValueError, match="at least 3"):
+    with pytest.raises(ValueError, match=r"^X: alignment needs at least 3 poses/points, got 2$"):
         ev.align_4dof(est[:2, :3], ref[:2, :3])
-    with pytest.raises(ValueError, match="Y"):
+    with pytest.raises(ValueError, match=r"^Y has 39 rows but X has 40; associate"):
         ev.align_se3(est[:, :3], ref[:-1, :3])
-    with pytest.raises(ValueError, match="X"):
+    with pytest.raises(ValueError, match=r"^X contains non-finite values \(NaN or inf\), the first at index \(0, 0\)$"):
         ev.align_se3(np.full((5, 3), np.nan), ref[:5, :3])
-    with pytest.raises(ValueError, match="align"):
+    with pytest.raises(ValueError, match=r"^align must be one of \('se3', 'sim3', '4dof', 'none'\), got 'procrustes'$"):
         ev.ate(est, ref, align="procrustes")
-    with pytest.raises(ValueError, match="n_align"):
+    with pytest.raises(ValueError, match=r"^n_align must be an integer in \[3, 40\], got 2$"):
         ev.ate(est, ref, n_align=2)
-    with pytest.raises(ValueError, match="unit"):
+    with pytest.raises(ValueError, match=r"^unit must be one of \('frames', 'seconds', 'meters'\), got 'parsecs'$"):
         ev.rpe(est, ref, unit="parsecs")
-    with pytest.raises(ValueError, match="t"):
+    with pytest.raises(ValueError, match=r"^t: timestamps \(N,\) are required for unit='seconds'$"):
         ev.rpe(est, ref, delta=1.0, unit="seconds")
-    with pytest.raises(ValueError, match="t"):
+    with pytest.raises(ValueError, match=r"^t has 5 entries, expected 40 \(one per pose\)$"):
         ev.rpe(est, ref, delta=1.0, unit="seconds", t=np.arange(5.0))
-    with pytest.raises(ValueError, match="delta"):
+    with pytest.raises(ValueError, match=r"^delta must be a positive number, got 0$"):
         ev.rpe(est, ref, delta=0)
-    with pytest.raises(ValueError, match="delta"):
+    with pytest.raises(ValueError, match=r"^delta must be a positive integer for unit='frames', got 1\.5$"):
         ev.rpe(est, ref, delta=1.5)
-    with pytest.raises(ValueError, match="delta"):
+    with pytest.raises(ValueError, match=r"^delta: no pose pairs are 1000 frames apart"):
         ev.rpe(est, ref, delta=1000)
     bad = est.copy()
     bad[0, 3:] = 0.0
-    with pytest.raises(ValueError, match="est_poses.*quaternion"):
+    with pytest.raises(ValueError, match=r"^est_poses: quaternion at index 0 has norm 0, too far from 1"):
         ev.ate(bad, ref)
-    with pytest.raises(ValueError, match="t_est"):
+    with pytest.raises(ValueError, match=r"^t_est must be strictly increasing: t_est\[2\] = 1\.0 < t_est\[1\] = 2\.0$"):
         ev.associate([0.0, 2.0, 1.0], [0.0, 1.0])
-    with pytest.raises(ValueError, match="t_ref"):
+    with pytest.raises(ValueError, match=r"^t_ref has non-finite timestamps \(first at index 1\)$"):
         ev.associate([0.0, 1.0], [0.0, np.nan])
-    with pytest.raises(ValueError, match="max_dt"):
+    with pytest.raises(ValueError, match=r"^max_dt must be a finite non-negative number, got -1\.0$"):
         ev.associate([0.0, 1.0], [0.0, 1.0], max_dt=-1.0)
-    with pytest.raises(ValueError, match="p"):
+    with pytest.raises(ValueError, match=r"^p must have shape \(N, 3\) or \(N, 7\), got \(4, 2\)$"):
         ev.path_length(np.zeros((4, 2)))
-    with pytest.raises(ValueError, match="R"):
+    with pytest.raises(ValueError, match=r"^R must be a rotation matrix \(orthonormal, det \+1\)"):
         ev.apply_transform(est, 2 * np.eye(3), np.zeros(3))

@@ -89,9 +89,9 @@ def test_names():
 
 
 def test_unknown_name_lists_valid_names():
-    with pytest.raises(ValueError, match="valid names.*Misra1a.*Bennett5"):
+    with pytest.raises(ValueError, match=r"^unknown NIST StRD problem 'Misra2'; valid names are: .*Misra1a.*Bennett5"):
         nist.load("Misra2")
-    with pytest.raises(ValueError, match="Thurber"):
+    with pytest.raises(ValueError, match=r"^unknown NIST StRD problem 'nope'; valid names are: .*Thurber"):
         nist.model("nope")
 
 
@@ -220,8 +220,10 @@ def test_lre():
     assert nist.lre([np.nan, c[1]], c) == 0.0
     assert nist.lre(-c, c) == 0.0  # 200 % error -> clipped at 0
     assert nist.lre([0.0, 1e-8], [0.0, 0.0]) == pytest.approx(8.0)  # zero certified: absolute
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match=r"^estimate and certified must have the same shape .*got estimate \(1,\) and certified \(2,\)$"):
         nist.lre([1.0], c)
+    with pytest.raises(ValueError, match=r"^estimate and certified must have the same shape .*got estimate \(3,\) and certified \(2,\)$"):
+        nist.lre_per_parameter([1.0, 2.0, 3.0], c)
 
 
 # ----------------------------------------------------------------------------------

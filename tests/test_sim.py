@@ -138,7 +138,7 @@ def test_imu_measurements_are_the_model(standard):
         s.acc_true[0], [-15 * K**2, 9.81 * math.sin(0.1), 9.81 * math.cos(0.1)], atol=1e-12
     )
     np.testing.assert_allclose(s.gyro_true[0], [0.0, 0.2 * math.cos(0.1) + K * math.sin(0.1), K * math.cos(0.1) - 0.2 * math.sin(0.1)], atol=1e-12)
-    np.testing.assert_allclose(s.gyro, s.gyro_true + s.bias_gyro + (s.gyro - s.gyro_true - s.bias_gyro))
+    # what the measured gyro adds to this (white noise and the bias random walk): test_gyro_noise_and_bias_follow_the_model
 
 
 # ---------------------------------------------------------------------------
@@ -227,6 +227,68 @@ def test_noise_statistics(standard):
     r = s.obs_uv - s.obs_uv_true
     assert abs(r.std() / (1.0 / 460.0) - 1) < 0.03
     assert s.sigma_uv == pytest.approx(1.0 / 460.0)
+
+
+# Two-sided tail probability of each statistical check below: a correct simulator fails one of
+# them with probability ~1e-6 per check (and the draws are seeded, so it either always passes or never).
+_P_TAIL = 1e-6
+
+
+def _check_white_gaussian(x, sigma, what):
+    """``x`` (N, 3): each column is i.i.d. N(0, sigma²), judged by the sampling distributions.
+
+    Per axis: the mean lies within z·σ/√N (z the normal quantile of ``_P_TAIL``); ``Σx²/σ²``
+    lies between the chi-square(N) quantiles (a known-mean variance test); and the lag-1
+    autocorrelation ``Σx_k x_{k+1} / Σx_k²`` lies within z/√N, as it does for white noise.
+    """
+    from scipy import stats
+
+    n = x.shape[0]
+    z = stats.norm.isf(_P_TAIL / 2)
+    lo, hi = stats.chi2.ppf([_P_TAIL / 2, 1 - _P_TAIL / 2], n)
+    for a in range(3):
+        c = x[:, a]
+        assert abs(c.mean()) < z * sigma / math.sqrt(n), f"{what}[{a}]: mean {c.mean():.3g} is not 0 within {z:.1f} sigma/sqrt(N)"
+        q = float(np.sum(c * c) / sigma**2)
+        assert lo < q < hi, (f"{what}[{a}]: sum x^2/sigma^2 = {q:.1f} outside the chi2({n}) interval [{lo:.1f}, {hi:.1f}] "
+                             f"(std ratio {math.sqrt(q / n):.4f})")
+        r1 = float(np.sum(c[:-1] * c[1:]) / np.sum(c * c))
+        assert abs(r1) < z / math.sqrt(n), f"{what}[{a}]: lag-1 autocorrelation {r1:.3g}, not white"
+
+
+@pytest.mark.parametrize("case", ["standard", "500Hz_biased"])
+def test_gyro_noise_and_bias_follow_the_model(case, standard):
+    """The measured gyro is ``ω_b + b_g + n_g`` with the noise the module docstring promises.
+
+    ``n_g = gyro − gyro_true − bias_gyro`` must be white, zero-mean Gaussian with standard
+    deviation ``σ_g / √dt`` on each axis; the bias must start at ``initial_gyro_bias`` (sample k
+    uses b_k) and walk with independent steps of standard deviation ``σ_bg √dt``; the steps must be
+    uncorrelated with the white noise (separate draws).  Oracle: the sampling distributions of
+    these statistics (scipy.stats normal and chi-square quantiles at a tail probability of 1e-6
+    per check), not the simulator's code.  The second case changes the rate, both densities and
+    the initial bias, so that a hard-coded 200 Hz, a density swapped for another or a bias left
+    out of the measurement fails.
+    """
+    from scipy import stats
+
+    if case == "standard":
+        s, b0 = standard, np.zeros(3)
+    else:
+        b0 = np.array([0.01, -0.02, 0.03])
+        s = sim.simulate(duration=10.0, imu_rate=500.0, gyro_noise_density=0.004, gyro_random_walk=2e-4,
+                         initial_gyro_bias=b0, n_random_landmarks=0, seed=1)
+    dt = 1.0 / s.imu_rate
+    assert s.t_imu[1] - s.t_imu[0] == pytest.approx(dt, rel=1e-12)
+    n_g = s.gyro - s.gyro_true - s.bias_gyro
+    _check_white_gaussian(n_g, s.gyro_noise_density / math.sqrt(dt), "gyro white noise")
+    np.testing.assert_array_equal(s.bias_gyro[0], b0)
+    steps = np.diff(s.bias_gyro, axis=0)
+    _check_white_gaussian(steps, s.gyro_random_walk * math.sqrt(dt), "gyro bias step")
+    # the white noise of sample k+1 and the bias step into it come from different draws
+    z = stats.norm.isf(_P_TAIL / 2)
+    for a in range(3):
+        rho = np.corrcoef(n_g[1:, a], steps[:, a])[0, 1]
+        assert abs(rho) < z / math.sqrt(len(steps)), f"axis {a}: white noise and bias step correlated ({rho:.3g})"
 
 
 def test_seed_reproducible():
@@ -358,8 +420,10 @@ def test_imu_segment(standard):
     # on-grid frame times are kept as samples
     t, _, _ = s.imu_segment(s.t_imu[10], s.t_imu[20])
     np.testing.assert_array_equal(t, s.t_imu[10:21])
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match=r"^imu_segment needs .* <= t0 < t1 <= .*, got t0=1\.0, t1=0\.5$"):
         s.imu_segment(1.0, 0.5)
+    with pytest.raises(ValueError, match=r"^imu_segment needs .*got t0=-1\.0, t1=0\.5$"):
+        s.imu_segment(-1.0, 0.5)
 
 
 def test_snap_camera_to_imu():
@@ -378,30 +442,37 @@ def test_pytree(standard):
     assert standard.poses.shape == (4001, 7)
 
 
+BAD_ARGUMENTS = [
+    (dict(duration=0.0), r"^duration must be finite and > 0, got 0\.0$"),
+    (dict(duration=-1.0), r"^duration must be finite and > 0, got -1\.0$"),
+    (dict(duration=float("nan")), r"^duration must be finite and > 0, got nan$"),
+    (dict(duration=float("inf")), r"^duration must be finite and > 0, got inf$"),
+    (dict(duration=0.001), r"^duration 0\.001 s holds no IMU interval at 200\.0 Hz$"),  # shorter than one interval
+    (dict(imu_rate=0.0), r"^imu_rate must be finite and > 0, got 0\.0$"),
+    (dict(imu_rate=-200.0), r"^imu_rate must be finite and > 0, got -200\.0$"),
+    (dict(camera_rate=0.0), r"^camera_rate must be finite and > 0, got 0\.0$"),
+    (dict(camera_rate=float("nan")), r"^camera_rate must be finite and > 0, got nan$"),
+    (dict(duration="20"), r"^duration must be a real number, got '20'$"),
+    (dict(pixel_noise_px=-1.0), r"^pixel_noise_px must be finite and >= 0, got -1\.0$"),
+    (dict(n_random_landmarks=-1), r"^n_random_landmarks must be an integer >= 0, got -1$"),
+    (dict(n_random_landmarks=2.5), r"^n_random_landmarks must be an integer >= 0, got 2\.5$"),
+    (dict(gyro_noise_density=-0.1), r"^gyro_noise_density must be finite and >= 0, got -0\.1$"),
+    (dict(scenario="nope"), r"^unknown scenario 'nope'; choose one of \('standard', "),
+    (dict(camera_rate=400.0, snap_camera_to_imu=True), r"^snap_camera_to_imu needs camera_rate <= imu_rate"),
+    (dict(T_bc=np.zeros(7)), r"^T_bc must be a pose \(7,\) \[p, q\] with a unit quaternion$"),
+]
+
+
 @pytest.mark.parametrize(
-    "kwargs",
-    [
-        dict(duration=0.0),
-        dict(duration=-1.0),
-        dict(duration=float("nan")),
-        dict(duration=float("inf")),
-        dict(duration=0.001),  # shorter than one IMU interval
-        dict(imu_rate=0.0),
-        dict(imu_rate=-200.0),
-        dict(camera_rate=0.0),
-        dict(camera_rate=float("nan")),
-        dict(duration="20"),
-        dict(pixel_noise_px=-1.0),
-        dict(n_random_landmarks=-1),
-        dict(n_random_landmarks=2.5),
-        dict(gyro_noise_density=-0.1),
-        dict(scenario="nope"),
-        dict(camera_rate=400.0, snap_camera_to_imu=True),
-        dict(T_bc=np.zeros(7)),
-    ],
+    "kwargs, message",
+    BAD_ARGUMENTS,
+    ids=[",".join(f"{k}={'zeros' if isinstance(x, np.ndarray) else repr(x)}" for k, x in kw.items()) for kw, _ in BAD_ARGUMENTS],
 )
-def test_bad_arguments(kwargs):
-    with pytest.raises(ValueError):
+def test_bad_arguments(kwargs, message):
+    """Each bad setting raises ValueError for its own reason: the message names that argument and
+    what is wrong with it (the whole message, anchored), so a case that raises because some other
+    check fires first fails."""
+    with pytest.raises(ValueError, match=message):
         sim.simulate(**kwargs)
 
 

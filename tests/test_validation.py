@@ -213,7 +213,7 @@ CASES = {
         (lambda: least_squares(lambda p, y: p - y, X3, args=(with_(X3, 1, np.inf),)), ValueError,
          "args contains non-finite values"),
     (LS, "manifolds", "one Manifold per leaf of x0, of the leaf's size"):
-        (lambda: least_squares(f_lin, X3, manifolds=SO3), ValueError, "manifold"),
+        (lambda: least_squares(f_lin, X3, manifolds=SO3), ValueError, r"^x0 leaf 0 has 3 entries but manifold .* expects 4$"),
     (LS, "x0 (SO3 / POSE leaf)", "quaternion norm within 1e-6 of 1, else normalized with a warning"):
         (lambda: least_squares(rotation_residual, quat_off(1.001), manifolds=SO3), QuaternionNormWarning,
          "x0: 1 quaternion.*normalized"),
@@ -330,7 +330,8 @@ CASES = {
     (EST, "T_bc", "shape (7,), real, finite; quaternion norm within 1e-2 of 1 (normalized, with a warning beyond 1e-6)"):
         (lambda: SlidingWindowEstimator(NOISE, np.zeros(7), CFG), ValueError, "T_bc quaternion"),
     (EST, "gravity", "shape (3,), real, finite"):
-        (lambda: SlidingWindowEstimator(NOISE, sim.T_BC, CFG, gravity=[0.0, np.nan, 9.8]), ValueError, "gravity"),
+        (lambda: SlidingWindowEstimator(NOISE, sim.T_BC, CFG, gravity=[0.0, np.nan, 9.8]), ValueError,
+         r"^gravity contains non-finite values \(NaN or inf\), the first at index 1$"),
     (EST, "config", "a WindowConfig: integer sizes ≥ their minimum, finite positive tolerances and sigmas, "
                     "max_depth > min_depth, known jacobians / robust_mode"):
         (lambda: SlidingWindowEstimator(NOISE, sim.T_BC, WindowConfig(window_size=1)), ValueError,
@@ -411,7 +412,8 @@ CASES = {
     ("eval.associate", "max_dt", "finite, ≥ 0"):
         (lambda: ev.associate([0.0, 1.0], [0.0, 1.0], max_dt=-1.0), ValueError, "max_dt must be"),
     ("eval.align_se3 / align_sim3 / align_4dof", "X, Y", "shape (N, 3), finite, N ≥ 3, not degenerate"):
-        (lambda: ev.align_se3(np.zeros((5, 3)), np.zeros((5, 3))), ValueError, "X"),
+        (lambda: ev.align_se3(np.zeros((5, 3)), np.zeros((5, 3))), ValueError,
+         r"^X/Y: the points are collinear or coincident, so the rotation of the alignment is not determined"),
     ("eval.apply_transform", "R, t, s", "a rotation, shape (3,), finite s > 0"):
         (lambda: ev.apply_transform(POSES, 2.0 * np.eye(3), Z3), ValueError, "R must be a rotation matrix"),
     # ---- command line (exit status 2, the message on stderr)
@@ -498,7 +500,7 @@ def test_rejected_calls_leave_inputs_and_estimator_unchanged():
     seg = tuple(a.copy() for a in SEG)
     uv = with_(UV, (0, 0), np.nan)
     uv_in = uv.copy()
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match=r"^add_frame: uv contains non-finite observations"):
         est.add_frame(0.05, seg, IDS, uv)
     assert all(np.array_equal(a, b) for a, b in zip(seg, SEG)) and np.array_equal(uv, uv_in, equal_nan=True)
     after = (est.poses, est.sbs, est.times, est.n, est.prior.J)
