@@ -68,7 +68,19 @@ def _imu(rng):
             ["pose_i", "speed_bias_i", "pose_j", "speed_bias_j"])
 
 
-CASES = {"curve.exp": _curve_exp, "curve.poly": _curve_poly, "vision": _vision, "imu": _imu}
+def _bal(rng):
+    from .factors import bal
+
+    camera = np.concatenate([rng.normal(scale=0.3, size=3), rng.normal(size=3),
+                             [rng.uniform(300.0, 700.0), rng.normal(scale=0.1), rng.normal(scale=0.01)]])
+    P = np.array([*rng.uniform(-2.0, 2.0, size=2), -rng.uniform(3.0, 10.0)])  # in front: the camera looks down −z
+    point = np.asarray(bal.rotation(camera[:3])).T @ (P - camera[3:6])
+    observed = rng.normal(scale=100.0, size=2)
+    return (lambda c, X: bal.residual(c, X, observed), lambda c, X: bal.jacobians(c, X, observed), (camera, point),
+            (EUCLIDEAN, EUCLIDEAN), None, ["camera", "point"])
+
+
+CASES = {"curve.exp": _curve_exp, "curve.poly": _curve_poly, "vision": _vision, "imu": _imu, "bal": _bal}
 
 
 def register(name: str, builder) -> None:

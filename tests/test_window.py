@@ -331,14 +331,22 @@ def test_bad_frame_input_is_rejected(seq):
     ids, uv = seq.frame(3)
     bad = uv.copy()
     bad[0, 0] = np.nan
+    before = (est.poses.copy(), est.sbs.copy(), est.times.copy(), est.n, len(est.online))
     with pytest.raises(ValueError, match="non-finite"):
         est.add_frame(seq.t_cam[3], seg, ids, bad)
     with pytest.raises(ValueError, match="uv must be"):
         est.add_frame(seq.t_cam[3], seg, ids, uv[:-1])
     with pytest.raises(ValueError, match="not after"):
         est.add_frame(t_last, seg, ids, uv)
-    poses_before = est.poses.copy()
-    assert np.all(est.poses == poses_before)  # rejected frames leave the window untouched
+    # rejected frames leave the window untouched ...
+    after = (est.poses, est.sbs, est.times, est.n, len(est.online))
+    for a, b in zip(before, after):
+        np.testing.assert_array_equal(a, b)
+    # ... and leave no trace: the next good frame gives what a run that never saw them gives
+    est.add_frame(seq.t_cam[3], seg, ids, uv)
+    clean = run(seq, 4)
+    np.testing.assert_array_equal(est.poses, clean.poses)
+    np.testing.assert_array_equal(est.sbs, clean.sbs)
 
 
 def test_margin_second_new_drops_non_keyframes(seq):
