@@ -21,6 +21,18 @@ def _progress(every_s: float = 5.0):
     return show
 
 
+def health_lines(health: dict, hint: str = "") -> list[str]:
+    """What ``jaxvio run`` and ``jaxvio demo`` print about the estimator's health monitor
+    (:func:`jaxvio.estimator.health.summarize`): one line when no check fired, else a
+    warning naming what fired first and when, the checks, and ``hint``."""
+    if health["ok"]:
+        return ["health: no check fired (IMU chi-square, biases, cost jumps, still image vs turning estimate)"]
+    lines = [f"WARNING: the estimate is diverging or inconsistent: {health['message']}; checks that fired: "
+             f"{', '.join(health['checks'])} in {health['flagged_solves']} solves. Do not trust the trajectory from "
+             f"t = {health['first_flagged_t']:.2f} s on."]
+    return lines + ([hint] if hint else [])
+
+
 def _demo(args) -> int:
     from pathlib import Path
 
@@ -36,6 +48,7 @@ def _demo(args) -> int:
     r = demo.run_simulated(duration=args.duration, seed=args.seed, config=cfg, progress=_progress())
     print()
     demo.report(r)
+    print("\n".join(health_lines(r["estimator"].diagnostics.health_summary())))
     out = Path(args.out)
     path = demo.plot(r, out / "trajectory.png")
     print(f"plot written to {path} (blue: ground truth, red: jaxvio VIO, green: IMU dead reckoning)")
@@ -104,6 +117,7 @@ def _run(args) -> int:
     print(f"biases at the last frame (estimate vs ground truth, {b['source']}): "
           f"b_a {_vec(b['acc_est_final'])} vs {_vec(b['acc_gt_final'])} m/s^2, "
           f"b_g {_vec(b['gyro_est_final'])} vs {_vec(b['gyro_gt_final'])} rad/s")
+    print("\n".join(health_lines(r["health"], _hint(r["initialization"], args))))
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     sr = r["seq"]
@@ -121,6 +135,14 @@ def _run(args) -> int:
           f"{out / 'groundtruth_tum.txt'}), {out / 'metrics.json'}, {out / 'frames.csv'} (per frame), {plot}")
     print(f"done in {time.perf_counter() - t0:.1f} s")
     return 0
+
+
+def _hint(initialization: str, args) -> str:
+    """What to try when the health monitor fired (:func:`health_lines`)."""
+    if initialization.startswith("ground-truth"):
+        return ("  try: --init static (the first state from the IMU at rest, not from the ground truth's, whose "
+                "orientation or zero biases may disagree with the IMU), or --start motion")
+    return "  try: --start motion, another --groundtruth, or --sensors with the IMU's own noise densities"
 
 
 def _vec(v) -> str:

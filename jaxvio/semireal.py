@@ -588,7 +588,8 @@ def run_sequence(seq: Sequence, config: WindowConfig = WindowConfig(), seed: int
     """Semi-real VIO on a loaded sequence (module docstring): returns the dict of
     :func:`jaxvio.demo.run_frames` (so ``demo.report`` and ``demo.plot`` apply) plus
     ``description``, ``initialization``, ``features`` (summary), ``bias`` (online
-    estimate vs ground-truth biases) and ``frame_info``.  A sequence with a
+    estimate vs ground-truth biases), ``frame_info`` and ``health`` (the estimator's health
+    monitor, :func:`jaxvio.estimator.health.summarize`: ``ok`` false when a check fired).  A sequence with a
     ``features/data.csv`` uses those features; otherwise they are synthesized with
     ``seed`` and ``options``; ``start`` and ``duration`` pick the frames (:func:`prepare`).
     ``init``: ``"groundtruth"`` (the ground-truth state of the first frame),
@@ -628,6 +629,7 @@ def run_sequence(seq: Sequence, config: WindowConfig = WindowConfig(), seed: int
         features=fs, frame_info=sr.frame_info,
     )
     result["bias"] = _bias_comparison(result)
+    result["health"] = result["estimator"].diagnostics.health_summary()
     return result
 
 
@@ -663,7 +665,9 @@ def _jsonable(x):
 def metrics(result, **settings) -> dict:
     """The JSON-ready summary of a :func:`run_sequence` result: ATE / RPE of the
     estimate and of dead reckoning, biases, features, timings (:func:`jaxvio.demo.timings`),
-    the estimator's counters and ``settings`` (with the window configuration)."""
+    the estimator's counters and health (``estimator.health``,
+    :func:`jaxvio.estimator.health.summarize`) and ``settings`` (with the window
+    configuration)."""
     import dataclasses
 
     sr, est = result["seq"], result["estimator"]
@@ -671,6 +675,7 @@ def metrics(result, **settings) -> dict:
     log = est.diagnostics
     status = np.bincount(np.asarray(log.status, dtype=np.int64)) if log.status else np.zeros(0, np.int64)
     cfg = {f.name: getattr(est.cfg, f.name) for f in dataclasses.fields(est.cfg)}
+    cfg["health"] = dataclasses.asdict(est.cfg.health)
     return _jsonable(dict(
         sequence=dict(path=src.path, layout=src.layout, groundtruth=src.groundtruth.path, t0_ns=int(src.t0_ns),
                       frames=len(result["frames"]), span_s=result["span"], synthetic_features=sr.synthetic,
@@ -684,6 +689,7 @@ def metrics(result, **settings) -> dict:
         bias=result["bias"],
         timings_s=_demo.timings(result),
         estimator=dict(non_keyframes_dropped=log.dropped, landmarks_removed_by_gate=log.landmarks_removed,
-                       solve_status_counts={int(k): int(v) for k, v in enumerate(status) if v}),
+                       solve_status_counts={int(k): int(v) for k, v in enumerate(status) if v},
+                       health=log.health_summary()),
         settings={**settings, "window": cfg},
     ))

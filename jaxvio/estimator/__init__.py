@@ -9,6 +9,9 @@
 * :mod:`~jaxvio.estimator.solve`: the compiled kernels (window solve, errors) and their
   compilation counts;
 * :mod:`~jaxvio.estimator.diagnostics`: what a run records;
+* :mod:`~jaxvio.estimator.health`: the health monitor after each solve (IMU χ², biases
+  against the noise model, cost jumps, a still image against a turning estimate) and
+  :class:`HealthConfig`, its thresholds;
 * :mod:`~jaxvio.estimator.estimator`: :class:`SlidingWindowEstimator`, the class that
   drives them frame by frame.
 
@@ -27,9 +30,10 @@ The marginalization itself is :mod:`jaxvio.marginalization`, the problem it solv
 
 from .config import WindowConfig
 from .diagnostics import Diagnostics
+from .health import HealthConfig
 from .estimator import FrameEstimate, SlidingWindowEstimator
 from .solve import compilation_counts, solve_failed, solve_window, window_tolerances
 from .step import StepSpec
 
-__all__ = ["Diagnostics", "FrameEstimate", "SlidingWindowEstimator", "StepSpec", "WindowConfig",
+__all__ = ["Diagnostics", "FrameEstimate", "HealthConfig", "SlidingWindowEstimator", "StepSpec", "WindowConfig",
            "compilation_counts", "solve_failed", "solve_window", "window_tolerances"]

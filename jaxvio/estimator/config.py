@@ -9,6 +9,7 @@ import numpy as np
 
 from .. import robust as _robust
 from ..problem import first_frame_prior
+from .health import HealthConfig, check_health_config
 
 
 @dataclasses.dataclass(frozen=True)
@@ -69,6 +70,9 @@ class WindowConfig:
     # cost and compiled size of its preintegration, redone at each drop, with it); the
     # frames with parallax stay in the window and keep the landmarks' depths.  None: no bound
     max_imu_span: float | None = 10.0
+    # the health monitor's thresholds after each solve (jaxvio.estimator.health): IMU chi-square,
+    # biases against the noise model, cost jumps, a turning estimate before a still image
+    health: HealthConfig = HealthConfig()
 
     @property
     def frames(self) -> int:
@@ -109,6 +113,7 @@ def check_config(c: WindowConfig) -> None:
         raise ValueError(f"WindowConfig.jacobians must be 'analytic' or 'autodiff', got {c.jacobians!r}")
     if c.robust_mode not in _robust.MODES:
         raise ValueError(f"WindowConfig.robust_mode must be one of {_robust.MODES}, got {c.robust_mode!r}")
+    check_health_config(c.health)
 
 
 

@@ -38,6 +38,7 @@ from ..problem import FRAME_DIM, Prior, WindowData, WindowProblem, WindowState
 from ..solver import Status
 from ..triangulation import camera_from_body
 from . import diagnostics as _diag
+from . import health as _health
 from . import inputs as _inputs
 from .config import WindowConfig, check_config, gauge_prior
 from .gates import apply_gates
@@ -71,6 +72,7 @@ class SlidingWindowEstimator:
         est.online        # newest-frame estimate after each solve
         est.final         # each frame's estimate when it left the window
         est.diagnostics   # per solve and per frame (jaxvio.estimator.diagnostics)
+        est.health        # the health monitor's flags so far (jaxvio.estimator.health)
 
     ``noise`` is a :class:`jaxvio.imu.ImuNoise`; ``T_bc`` the camera-in-body pose.  The
     window's frames are ``poses (F, 7)``, ``sbs (F, 9)``, ``times (F,)``, the first ``n``
@@ -95,6 +97,7 @@ class SlidingWindowEstimator:
         self.final: list[FrameEstimate] = []
         self.diagnostics = _diag.Diagnostics()
         self.last_solve_input = self.last_slide_input = None
+        self._health = None
         self._tol = window_tolerances(ftol=config.ftol, tau=config.tau)
 
     def initialize(self, t0, pose0, speed_bias0):
@@ -107,6 +110,8 @@ class SlidingWindowEstimator:
         self.poses[0], self.sbs[0], self.times[0], self.n = pose0, sb0, t0, 1
         self.prior = gauge_prior(self.cfg, self.poses, self.sbs)
         self.online.append(FrameEstimate(t0, pose0.copy(), sb0.copy()))
+        self._health = _health.start(self.cfg.health, t0, sb0)
+        self.diagnostics.health_t0 = float(t0)
 
     def add_frame(self, t, imu_samples, landmark_ids, uv):
         """Process one camera frame: IMU segment since the last frame, its observations.
@@ -158,8 +163,16 @@ class SlidingWindowEstimator:
         return _observability.window_observability(self, **options)
 
     def solve_summary(self) -> dict:
-        """The window solves so far (:meth:`jaxvio.estimator.diagnostics.Diagnostics.summary`)."""
+        """The window solves so far (:meth:`jaxvio.estimator.diagnostics.Diagnostics.summary`),
+        ``health`` included (``health["ok"]`` false once a check of
+        :mod:`jaxvio.estimator.health` fired)."""
         return self.diagnostics.summary()
+
+    @property
+    def health(self) -> int:
+        """The health bits raised so far (OR over the solves; 0: healthy;
+        :func:`jaxvio.estimator.health.describe` says them in words)."""
+        return 0 if self._health is None else int(self._health.flags)
 
     def _solve(self):
         data, left_out = _window_data(self)
@@ -171,12 +184,20 @@ class SlidingWindowEstimator:
         res = jax.block_until_ready(solve_window(self.problem, x0, data, self.cfg.max_iterations, self._tol,
                                                  check=False))
         log.record_solve(res, time.perf_counter() - t0)
-        if bool(solve_failed(res)):  # keep the previous state: a failed solve never corrupts the window
+        failed = bool(solve_failed(res))
+        x, cost = (x0, res.initial_cost) if failed else (res.x, res.cost)
+        # as the compiled step: the visual flags of the solver's result, the rest of the kept state
+        errors, active = (np.asarray(a) for a in visual_errors(self.problem, res.x, data))
+        lms, t = self.landmarks, float(self.times[self.n - 1])
+        self._health, report = _health.window_assess_jit(
+            self.problem, self.cfg.health, self._health, t, x, data, cost, active, lms.uv, lms.seen, lms.live, self.n,
+            *_health.bias_noise(self.cfg, self.noise))
+        log.record_health(jax.device_get(report), t)
+        if failed:  # keep the previous state: a failed solve never corrupts the window
             log.failed += 1
         else:
             self.poses, self.sbs, self.landmarks.inv_depth = (np.array(a) for a in (res.x.poses, res.x.speed_bias,
                                                                                      res.x.inv_depth))
-            errors, active = (np.asarray(a) for a in visual_errors(self.problem, res.x, data))
             removed, rejected = apply_gates(self.landmarks, errors, active, _entries(data), self.cfg)
             log.landmarks_removed += removed
             log.observations_rejected += rejected

@@ -10,6 +10,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from . import health as _health
 from . import inputs as _inputs
 from . import step as _step
 
@@ -122,6 +123,13 @@ def run_batch(spec: _step.StepSpec, params, states, frames: _step.Frame, *, chun
     carry a leading batch axis (stack single runs' with :func:`stack_runs`); the outputs
     have shape ``(B, N, ...)``."""
     return _run_chunks(_step.run_chunk_batch, spec, params, states, frames, chunk, 1, progress)
+
+
+def health_summary(state, out) -> dict:
+    """The health of a :func:`run` (:func:`jaxvio.estimator.health.summarize`) from its
+    final ``state`` and per-frame outputs ``out``: the same dict as
+    ``SlidingWindowEstimator.solve_summary()["health"]``."""
+    return _health.summarize(out["health"], out["t"], float(state.health.t0))
 
 
 def stack_runs(trees):

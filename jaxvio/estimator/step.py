@@ -11,7 +11,8 @@ call (:func:`run_chunk_batch`, :func:`jaxvio.estimator.scan.run_batch`):
    triangulated (:mod:`~jaxvio.estimator.slots`); intervals whose bias moved are
    integrated again;
 3. the window is solved (the compiled LM of :mod:`~jaxvio.estimator.solve`); a failed
-   solve keeps the previous state; the outlier gates run on the result;
+   solve keeps the previous state; the outlier gates run on the result; the health
+   monitor (:mod:`~jaxvio.estimator.health`) checks the solved window;
 4. a full window slides, a ``lax.switch`` on the keyframe decision: MARGIN_OLD
    marginalizes the oldest frame, MARGIN_SECOND_NEW drops the second-newest, both by
    :func:`jaxvio.marginalization.marginalize_frame`.
@@ -36,6 +37,7 @@ from .. import pose as _pose
 from ..problem import Prior, WindowData, WindowProblem, WindowState
 from ..solver import xla_options as _xla_options
 from ..triangulation import camera_from_body
+from . import health as _health
 from . import imu_buffers as _imu_buf
 from . import slots as _slots
 from .config import WindowConfig, check_config, gauge_prior
@@ -84,8 +86,10 @@ class Params:
 class StepState:
     """The estimator's state: frame slots ``poses (F, 7)``, ``sbs (F, 9)``, ``times (F,)``,
     the first ``n`` filled; the landmark ``table``; the ``imu`` intervals; the marginalization
-    ``prior``; and the run's ``counters`` (``failed``, ``landmarks_removed``,
-    ``observations_rejected``, ``dropped``, ``observations_truncated``)."""
+    ``prior``; the run's ``counters`` (``failed``, ``landmarks_removed``,
+    ``observations_rejected``, ``dropped``, ``observations_truncated``); and the health
+    monitor's ``health`` (:class:`jaxvio.estimator.health.HealthState`: ``flags`` raised so
+    far, ``first_t`` the first flagged frame's time)."""
 
     poses: jnp.ndarray
     sbs: jnp.ndarray
@@ -95,6 +99,7 @@ class StepState:
     imu: _imu_buf.ImuBuffers
     prior: Prior
     counters: dict
+    health: _health.HealthState
 
 
 @jax.tree_util.register_dataclass
@@ -134,7 +139,7 @@ def initial(spec: StepSpec, noise: _imu.ImuNoise, T_bc, gravity, t0: float, pose
     state = StepState(jnp.asarray(poses), jnp.asarray(sbs), jnp.asarray(times), jnp.asarray(1, jnp.int32),
                       _slots.SlotTable.empty(M, F), _imu_buf.ImuBuffers.empty(F, spec.interval_samples, noise),
                       jax.tree_util.tree_map(jnp.asarray, prior),
-                      {k: jnp.zeros((), jnp.int64) for k in _COUNTERS})
+                      {k: jnp.zeros((), jnp.int64) for k in _COUNTERS}, _health.start(c.health, t0, speed_bias0))
     return params, state
 
 
@@ -199,8 +204,10 @@ def step(spec: StepSpec, params: Params, s: StepState, fr: Frame):
     the online estimate (``t``, ``pose``, ``speed_bias`` of the new frame after its solve),
     the solve's ``status``, ``iterations``, ``initial_cost``, ``cost``, the
     ``active_landmarks`` after the gates, ``keyframe`` (1 the oldest marginalized, 0 the
-    second-newest dropped, −1 window not full), and ``final``, the estimate of the frame
-    that left the window (``t`` is NaN when none did)."""
+    second-newest dropped, −1 window not full), ``final``, the estimate of the frame
+    that left the window (``t`` is NaN when none did), ``health``, the health bits of the
+    solve (0: healthy), and ``health_values``, the monitor's numbers
+    (:func:`jaxvio.estimator.health.assess`)."""
     c = spec.config
     F = c.frames
     k = s.n
@@ -223,14 +230,19 @@ def step(spec: StepSpec, params: Params, s: StepState, fr: Frame):
     gated, removed, rejected = _slots.gate(solved, errors, act & data.obs_mask, data.obs_landmark, data.obs_frame,
                                           c)
     pick = partial(jax.tree_util.tree_map, lambda old, new: jnp.where(failed, old, new))
+    health, report = _health.window_assess(spec.problem, c.health, s.health, fr.t, pick(x0, res.x), data,
+                                           jnp.where(failed, res.initial_cost, res.cost), act, s.table.uv,
+                                           s.table.seen, s.table.live, n, *_health.bias_noise(c, params.noise))
     table = pick(s.table, gated)
     s = dataclasses.replace(s, poses=pick(s.poses, res.x.poses), sbs=pick(s.sbs, res.x.speed_bias), table=table,
+                            health=health,
                             counters=_count(s, failed=failed.astype(jnp.int64),
                                             landmarks_removed=jnp.where(failed, 0, removed),
                                             observations_rejected=jnp.where(failed, 0, rejected),
                                             observations_truncated=left_out))
     out = dict(t=fr.t, pose=s.poses[k], speed_bias=s.sbs[k], status=res.status, iterations=res.iterations,
-               initial_cost=res.initial_cost, cost=res.cost, active_landmarks=table.active.sum())
+               initial_cost=res.initial_cost, cost=res.cost, active_landmarks=table.active.sum(),
+               health=report.pop("flags"), health_values=report)
 
     full = s.n == F
     keyframe = full & _slots.is_keyframe(table, F - 3, F - 2, c.keyframe_parallax)
