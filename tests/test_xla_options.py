@@ -17,7 +17,10 @@ def test_options_are_used_when_known_and_dropped_when_unknown(monkeypatch):
         assert xla_options.cpu_options() is None
         f = xla_options.jit(lambda a, n: a * n, static_argnames=("n",))
         np.testing.assert_array_equal(np.asarray(f(jnp.arange(3.0), n=2)), [0.0, 2.0, 4.0])
-        assert f._cache_size() == 1 and f.__name__ == "<lambda>"
+        # the call went through the optionless jit of `_get`, not the nested fallback.  (Not
+        # `f._cache_size() == 1`: JAX's C++ dispatch cache records a call only on its fast
+        # path, and in one CI worker of the full suite it recorded none, 2026-12-21.)
+        assert f._jitted is not None and f._nested is None and f.__name__ == "<lambda>"
         assert f.lower(jnp.arange(3.0), n=2).compile() is not None
     finally:
         monkeypatch.undo()
