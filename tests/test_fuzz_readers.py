@@ -125,8 +125,8 @@ def run_case(read, path, data: bytes, reference, compare, counts, line_pattern, 
         assert m, f"the error does not start with the file and line: {msg!r}"
         line = int(m.group(1))
         if ref_bad is None and may_refuse:
-            n_lines = data.count(b"\n") + data.count(b"\r") + 1
-            assert 1 <= line <= n_lines, msg
+            n_lines = len(re.split(rb"\r\n|\r|\n", data))  # universal newlines, as the readers count
+            assert 1 <= line <= n_lines, f"line {line} is not a line of the {n_lines}-line file: {msg!r}"
             counts["error"] += 1
             counts["error outside the subset"] += 1
             return
