@@ -39,6 +39,7 @@ from .solver import lm as _lm
 from .solver import xla_options as _xla_options
 from .solver.damping import get as _strategy
 from .estimator import window_tolerances
+from .state_layout import POSE_P
 
 
 def stack(trees):
@@ -161,6 +162,14 @@ def solve_windows(problem: WindowProblem, xs: WindowState, ds: WindowData, max_i
     return _solve_sharded(problem, xs, ds, max_iterations, tol, mesh, axis, per_device, chunk)
 
 
+def compilation_counts() -> dict[str, int]:
+    """Programs compiled so far by :func:`solve_windows`: one per (problem, capacity, B,
+    ``max_iterations``, chunk) on one device (``solve_windows``) and per such set and mesh
+    when sharded (``solve_windows_sharded``).  A batch of new data of the same shapes
+    reuses a program; a growing count is a recompilation."""
+    return dict(solve_windows=_solve_batch._cache_size(), solve_windows_sharded=_solve_sharded._cache_size())
+
+
 def shard_batch(tree, mesh, axis: str = "batch"):
     """Place every leaf of ``tree`` on ``mesh``, split along its leading (batch) axis."""
     from jax.sharding import NamedSharding, PartitionSpec
@@ -188,7 +197,7 @@ def perturbed_copies(x: WindowState, d: WindowData, B: int, *, pixel_sigma: floa
         uv = obs + np.where(used, rng.normal(scale=pixel_sigma, size=obs.shape), 0.0)
         uvh = uv_host + rng.normal(scale=pixel_sigma, size=uv_host.shape)
         poses = np.array(x.poses)
-        poses[:, :3] += np.where(live, rng.normal(scale=pose_sigma, size=(poses.shape[0], 3)), 0.0)
+        poses[:, POSE_P] += np.where(live, rng.normal(scale=pose_sigma, size=(poses.shape[0], 3)), 0.0)
         xs.append(WindowState(poses, np.asarray(x.speed_bias), np.asarray(x.inv_depth)))
         ds.append(dataclasses.replace(d, obs_uv=uv, uv_host=uvh))
     return stack(xs), stack(ds)

@@ -22,6 +22,7 @@ import numpy as np
 
 from . import validate as _validate
 from .manifold import EUCLIDEAN, POSE, SO3, Manifold
+from .state_layout import POSE_Q
 
 
 @dataclasses.dataclass(frozen=True)
@@ -94,7 +95,7 @@ def _linearization_point(x, m: Manifold, name: str) -> np.ndarray:
     if m == SO3:
         a = _validate.unit_quaternions(a, name, stacklevel=4)
     elif m == POSE:
-        a[3:7] = _validate.unit_quaternions(a[3:7], f"{name} quaternion", stacklevel=4)
+        a[POSE_Q] = _validate.unit_quaternions(a[POSE_Q], f"{name} quaternion", stacklevel=4)
     return a
 
 
@@ -140,7 +141,9 @@ def check_jacobian(
     if len(names) != len(wrt):
         raise ValueError(f"names has {len(names)} labels for {len(wrt)} differentiated arguments (wrt)")
     for k in wrt:
-        args[k] = _linearization_point(args[k], manifolds[k], names[wrt.index(k)])
+        # a JAX array: the analytic Jacobian then runs the JAX program that autodiff differentiates
+        # (the geometry layer would compute NumPy inputs with NumPy, rounding differently)
+        args[k] = jnp.asarray(_linearization_point(args[k], manifolds[k], names[wrt.index(k)]))
     analytic = jacobian_fn(*args)
     if not isinstance(analytic, (tuple, list)):
         analytic = (analytic,)

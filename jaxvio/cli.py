@@ -7,16 +7,41 @@ import sys
 import time
 
 
-def _progress(every_s: float = 5.0):
-    """A progress line every ``every_s`` seconds of wall time (and at the end)."""
-    state = {"t": time.perf_counter()}
+def _progress(every_s: float = 5.0, file=None):
+    """The ``progress(n_done, n_total, estimator)`` callback of ``demo.run_frames`` and
+    ``semireal.run_sequence``.
+
+    On a terminal, a tqdm bar on stderr (``file``): frames done / total, the rate,
+    the time left, the sequence time, the keyframes in the window and the active
+    landmarks.  Where stderr is not a terminal (a log), the same as a line every
+    ``every_s`` seconds.  The clock starts at the first call (after the first frame,
+    which may compile).  At the end, one line ``frame n/n ...`` on stdout.
+    """
+    from tqdm import tqdm
+
+    file = sys.stderr if file is None else file
+    state = {"bar": None, "start": None, "line": None}
 
     def show(i, n, est):
+        info = f"t = {est.online[-1].t:5.2f} s  keyframes in window {est.n}  landmarks {int(est.landmarks.active.sum())}"
         now = time.perf_counter()
-        if now - state["t"] >= every_s or i == n:
-            state["t"] = now
-            print(f"  frame {i}/{n}  t = {est.online[-1].t:5.2f} s  keyframes in window {est.n}  "
-                  f"landmarks {int(est.landmarks.active.sum())}", flush=True)
+        if state["start"] is None:
+            state["start"] = state["line"] = now
+            if getattr(file, "isatty", lambda: False)():
+                state["bar"] = tqdm(total=n, unit="frame", file=file, dynamic_ncols=True, leave=False)
+        bar = state["bar"]
+        if bar is not None:
+            bar.set_postfix_str(info, refresh=False)
+            bar.update(i - bar.n)
+        elif i < n and now - state["line"] >= every_s:
+            state["line"] = now
+            meter = tqdm.format_meter(i, n, now - state["start"], unit=" frames",
+                                      bar_format="  frame {n_fmt}/{total_fmt} [{elapsed}<{remaining}, {rate_fmt}]")
+            print(f"{meter}  {info}", file=file, flush=True)
+        if i == n:
+            if bar is not None:
+                bar.close()
+            print(f"  frame {i}/{n}  {info}", flush=True)
 
     return show
 
@@ -164,17 +189,11 @@ def _check(args) -> int:
 
 
 def _bench(args) -> int:
-    import runpy
-    from pathlib import Path
+    """``jaxvio bench NAME [options]``: ``jaxvio.bench.NAME.main(options)``."""
+    import importlib
 
-    script = Path(__file__).resolve().parent.parent / "scripts" / f"bench_{args.which}.py"
-    if not script.exists():
-        print(f"error: benchmark script {script} not found (benchmarks run from a source checkout)", file=sys.stderr)
-        return 2
-    sys.argv = [str(script)]
-    sys.path.insert(0, str(script.parent))  # scripts import each other (bench_batch uses bench_window)
-    runpy.run_path(str(script), run_name="__main__")
-    return 0
+    module = importlib.import_module(f"{__package__}.bench.{args.which}")
+    return int(module.main(args.options) or 0)
 
 
 def _scenarios():
@@ -230,9 +249,16 @@ def build_parser() -> argparse.ArgumentParser:
     c = sub.add_parser("check", help="check every built-in analytic Jacobian against jax.jacfwd")
     c.add_argument("--seed", type=int, default=0)
     c.set_defaults(func=_check)
-    b = sub.add_parser("bench", help="run a benchmark script from scripts/ (source checkout)")
-    b.add_argument("which", choices=["nist", "curve", "imu", "window", "batch", "bal"],
-                   help="which benchmark (scripts/bench_<which>.py; GTSAM / scipy peers need the bench extra)")
+    from .bench import BENCHMARKS
+
+    b = sub.add_parser("bench", help="run a benchmark (jaxvio bench NAME [its options]; NAME --help for them)",
+                       formatter_class=argparse.RawDescriptionHelpFormatter,
+                       description="Run the benchmark NAME (the module jaxvio.bench.NAME) with its own options;\n"
+                                   "jaxvio bench NAME --help lists them. The peers (GTSAM, scipy's MINPACK) run\n"
+                                   'when installed: pip install "jaxvio[bench]".',
+                       epilog="benchmarks:\n" + "\n".join(f"  {n:8s}{d}" for n, d in BENCHMARKS.items()))
+    b.add_argument("which", metavar="NAME", choices=list(BENCHMARKS), help=f"one of {', '.join(BENCHMARKS)}")
+    b.add_argument("options", nargs=argparse.REMAINDER, help="the benchmark's own options")
     b.set_defaults(func=_bench)
     return p
 

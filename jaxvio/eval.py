@@ -238,36 +238,6 @@ def _enough(n: int, name: str) -> None:
         raise ValueError(f"{name}: alignment needs at least 3 poses/points, got {n}")
 
 
-# ------------------------------------------------------------ quaternion helpers
-def _qmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Hamilton product of (..., 4) arrays [w, x, y, z]."""
-    wa, va = a[..., :1], a[..., 1:]
-    wb, vb = b[..., :1], b[..., 1:]
-    w = wa * wb - np.sum(va * vb, axis=-1, keepdims=True)
-    v = wa * vb + wb * va + np.cross(va, vb)
-    return np.concatenate([w, v], axis=-1)
-
-
-def _qconj(q: np.ndarray) -> np.ndarray:
-    return q * np.array([1.0, -1.0, -1.0, -1.0])
-
-
-def _qrotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """``R(q) v`` for (..., 4) and (..., 3)."""
-    w, u = q[..., :1], q[..., 1:]
-    t = 2.0 * np.cross(u, v)
-    return v + w * t + np.cross(u, t)
-
-
-def _qangle(q: np.ndarray) -> np.ndarray:
-    """Rotation angle in [0, π] of (..., 4) unit quaternions (sign-insensitive)."""
-    return 2.0 * np.arctan2(np.linalg.norm(q[..., 1:], axis=-1), np.abs(q[..., 0]))
-
-
-def _matrix_to_quat(R: np.ndarray) -> np.ndarray:
-    return np.asarray(so3.from_matrix(np.asarray(R, dtype=np.float64)), dtype=np.float64)
-
-
 # ----------------------------------------------------------------- association
 def associate(t_est, t_ref, max_dt: float = 0.01) -> tuple[np.ndarray, np.ndarray]:
     """Match estimate and reference timestamps.
@@ -428,7 +398,7 @@ def apply_transform(poses, R, t, s: float = 1.0) -> np.ndarray:
     out = a.copy()
     out[..., :3] = s * a[..., :3] @ R.T + t
     if a.shape[-1] == 7:
-        out[..., 3:] = _qmul(_matrix_to_quat(R), a[..., 3:])
+        out[..., 3:] = so3.mul(so3.from_matrix(R), a[..., 3:])
     return out
 
 
@@ -482,7 +452,7 @@ def ate(est_poses, ref_poses, align: str = "se3", n_align: Optional[int] = None)
     R, t, s = _alignment(est, ref, align, n_align)
     aligned = apply_transform(est, R, t, s)
     e_t = np.linalg.norm(ref[:, :3] - aligned[:, :3], axis=1)
-    e_r = np.degrees(_qangle(_qmul(_qconj(ref[:, 3:]), aligned[:, 3:])))
+    e_r = np.degrees(so3.angle(so3.mul(so3.conj(ref[:, 3:]), aligned[:, 3:])))
     return AteResult(
         trans=Stats.of(e_t),
         rot=Stats.of(e_r),
@@ -596,16 +566,16 @@ def rpe(
     i, j = pairs[:, 0], pairs[:, 1]
 
     def relative(T):
-        qi_c = _qconj(T[i, 3:])
-        return _qrotate(qi_c, T[j, :3] - T[i, :3]), _qmul(qi_c, T[j, 3:])
+        qi_c = so3.conj(T[i, 3:])  # T_i⁻¹ T_j = [R_iᵀ (p_j − p_i), q_i* ⊗ q_j]
+        return so3.rotate(qi_c, T[j, :3] - T[i, :3]), so3.mul(qi_c, T[j, 3:])
 
     p_r, q_r = relative(ref)
     p_e, q_e = relative(est)
-    q_rc = _qconj(q_r)
-    p_err = _qrotate(q_rc, p_e - p_r)
-    q_err = _qmul(q_rc, q_e)
+    q_rc = so3.conj(q_r)
+    p_err = so3.rotate(q_rc, p_e - p_r)
+    q_err = so3.mul(q_rc, q_e)
     e_t = np.linalg.norm(p_err, axis=1)
-    e_r = np.degrees(_qangle(q_err))
+    e_r = np.degrees(so3.angle(q_err))
 
     drift = None
     if unit == "meters":

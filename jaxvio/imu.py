@@ -139,6 +139,9 @@ their float64 copy exactly); with JAX's 64-bit mode off it raises ``RuntimeError
 ``max_gap`` are reported (:class:`ImuGapWarning` or ``ValueError``, ``on_gap=``).  Inputs
 are never modified.  Timestamps are seconds; subtract a reference time from large
 absolute stamps first (a float64 at 1.4e9 s resolves only ~2e-7 s).
+
+The IMU factor built on these deltas (its residual, analytic Jacobians and whitening)
+is :mod:`jaxvio.factors.imu`, one layer up: it imports this module, never the reverse.
 """
 
 from __future__ import annotations
@@ -156,11 +159,12 @@ from jax import lax
 
 from . import so3
 from . import validate as _validate
-
-# The IMU factor lives in jaxvio/factors/imu.py; re-exported here.
-from .factors.imu import G_W, jacobians, residual, sqrt_information, whitened_jacobians, whitened_residual  # noqa: F401
+from .state_layout import POSE_P, POSE_Q, R_BA, R_BG, R_P, R_Q, R_V, SB_BA, SB_BG, SB_V
 
 Array = jnp.ndarray
+
+#: Gravity in the world frame, z up (DESIGN.md): ``g_w`` of the measurement model above.
+G_W = np.array([0.0, 0.0, 9.81])
 
 MONTE_CARLO_NOTE = """\
 Monte Carlo consistency, tests/test_imu_trajectory.py: one 1 s segment at 200 Hz of
@@ -351,7 +355,7 @@ class DeltaState(NamedTuple):
 
 def state_plus(x: DeltaState, d: Array) -> DeltaState:
     """``x ⊞ [δα, δθ, δβ, δb_a, δb_g]`` with ``q ⊗ Exp(δθ)``."""
-    return DeltaState(x.alpha + d[0:3], so3.plus(x.q, d[3:6]), x.beta + d[6:9], x.b_a + d[9:12], x.b_g + d[12:15])
+    return DeltaState(x.alpha + d[R_P], so3.plus(x.q, d[R_Q]), x.beta + d[R_V], x.b_a + d[R_BA], x.b_g + d[R_BG])
 
 
 def state_minus(x1: DeltaState, x0: DeltaState) -> Array:
@@ -702,26 +706,26 @@ class Preintegrated:
     propagation: str = "correlated"
     sample_period: Optional[float] = None
 
-    # Jacobian blocks of seed eq. 77
+    # Jacobian blocks of seed eq. 77 (the error state is ordered as the IMU residual: jaxvio.state_layout)
     @property
     def J_alpha_ba(self):
-        return self.jacobian[..., 0:3, 9:12]
+        return self.jacobian[..., R_P, R_BA]
 
     @property
     def J_alpha_bg(self):
-        return self.jacobian[..., 0:3, 12:15]
+        return self.jacobian[..., R_P, R_BG]
 
     @property
     def J_q_bg(self):
-        return self.jacobian[..., 3:6, 12:15]
+        return self.jacobian[..., R_Q, R_BG]
 
     @property
     def J_beta_ba(self):
-        return self.jacobian[..., 6:9, 9:12]
+        return self.jacobian[..., R_V, R_BA]
 
     @property
     def J_beta_bg(self):
-        return self.jacobian[..., 6:9, 12:15]
+        return self.jacobian[..., R_V, R_BG]
 
 
 _PROPAGATIONS = ("correlated", "independent")
@@ -1135,8 +1139,11 @@ def _preintegrate_pieces(t, acc, gyr, b_a, b_g, noise, method, propagation, samp
 def compilation_counts() -> dict[str, int]:
     """Programs compiled so far by :func:`preintegrate`: one per padded length (a power of
     two, 16 to :data:`MAX_PIECE`) and option set (``preintegrate``), and those of the piece
-    kernel for longer segments (``preintegrate_piece``)."""
-    return dict(preintegrate=_preintegrate_core._cache_size(), preintegrate_piece=_piece_steps._cache_size())
+    kernel for longer segments (``preintegrate_piece``); and by :func:`preintegrate_batch`,
+    one per padded batch shape and option set (``preintegrate_batch``): new data of a
+    shape already seen, or other noise values, reuse a program."""
+    return dict(preintegrate=_preintegrate_core._cache_size(), preintegrate_piece=_piece_steps._cache_size(),
+                preintegrate_batch=_preintegrate_batch_core._cache_size())
 
 
 @jax.jit
@@ -1645,8 +1652,8 @@ def predict(pose_i, sb_i, pre: Preintegrated, gravity=G_W):
     Returns ``(pose_j (7,), sb_j (9,))``; the biases are carried over.  Compiled (the
     estimator and dead reckoning call it once per frame).
     """
-    p_i, q_i = pose_i[:3], pose_i[3:7]
-    v_i, ba, bg = sb_i[:3], sb_i[3:6], sb_i[6:9]
+    p_i, q_i = pose_i[POSE_P], pose_i[POSE_Q]
+    v_i, ba, bg = sb_i[SB_V], sb_i[SB_BA], sb_i[SB_BG]
     alpha, beta, dq = correct(pre, ba, bg)
     g = jnp.asarray(gravity)
     dt = pre.dt
@@ -1673,10 +1680,6 @@ __all__ = [
     "repropagate",
     "update_bias",
     "predict",
-    "residual",
-    "jacobians",
-    "sqrt_information",
-    "whitened_residual",
-    "whitened_jacobians",
+    "compilation_counts",
     "MONTE_CARLO_NOTE",
 ]

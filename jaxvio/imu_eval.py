@@ -4,7 +4,7 @@
 into segments between ground-truth states picked every ``1/rate_hz`` seconds
 (``read_groundtruth``: p, q, v, b_a, b_g), preintegrates each segment with
 :func:`jaxvio.imu.preintegrate` at the ground-truth biases of its first state, and
-evaluates the IMU factor :func:`jaxvio.imu.residual` between the two ground-truth
+evaluates the IMU factor :func:`jaxvio.factors.imu.residual` between the two ground-truth
 states.  If the ground truth were the truth and the noise model were right, the
 whitened squared residual ``χ² = rᵀ Σ⁻¹ r`` would follow a chi-square distribution
 with 15 degrees of freedom (mean 15, 95 % below 24.996).
@@ -95,11 +95,14 @@ import numpy as np
 from jax.scipy.linalg import solve_triangular
 
 from . import imu as _imu
+from .factors import imu as _imu_factor
+from .state_layout import R_MOTION, R_P, R_Q, R_V, SB_BA, SB_BG
 
 __all__ = [
     "CHI2_95",
     "SegmentEvaluation",
     "evaluate_segment",
+    "segment_samples",
     "chi2_summary",
     "default_noise",
     "load_shipped",
@@ -111,7 +114,7 @@ CHI2_95 = {3: 7.814727903251179, 6: 12.591587243743977, 9: 16.918977604620448, 1
 #: Medians of the chi-square distribution for the same dims.
 CHI2_MEDIAN = {3: 2.3659738843753377, 6: 5.348120627447118, 9: 8.342832692252955, 15: 14.338859510956645}
 
-_IDX_PV = np.array([0, 1, 2, 6, 7, 8])
+_IDX_PV = np.r_[R_P, R_V]  # [r_p, r_v]
 
 
 def default_noise() -> "_imu.ImuNoise":
@@ -192,17 +195,17 @@ class SegmentEvaluation:
     @property
     def r_p_norm(self) -> np.ndarray:
         """``|r_p|`` [m] per segment."""
-        return np.linalg.norm(self.residual[:, 0:3], axis=1)
+        return np.linalg.norm(self.residual[:, R_P], axis=1)
 
     @property
     def r_q_norm(self) -> np.ndarray:
         """``|r_q|`` [rad] per segment (``r_q = 2 vec(·)``, i.e. the rotation angle for small errors)."""
-        return np.linalg.norm(self.residual[:, 3:6], axis=1)
+        return np.linalg.norm(self.residual[:, R_Q], axis=1)
 
     @property
     def r_v_norm(self) -> np.ndarray:
         """``|r_v|`` [m/s] per segment."""
-        return np.linalg.norm(self.residual[:, 6:9], axis=1)
+        return np.linalg.norm(self.residual[:, R_V], axis=1)
 
     def select(self, mask) -> "SegmentEvaluation":
         """The segments where ``mask`` (N,) is true (e.g. ``ev.speed > 0.1``)."""
@@ -271,8 +274,14 @@ def _interp_row(t_imu, x, tq):
     return np.stack([np.interp(tq, t_imu, x[:, c]) for c in range(x.shape[1])])
 
 
-def _segment_samples(t_imu, acc, gyr, ta, tb, ends, snap_tol):
-    """``(t, acc, gyr, end_offset)`` of one segment (see the module docstring)."""
+def segment_samples(t_imu, acc, gyr, ta, tb, ends, snap_tol):
+    """``(t, acc, gyr, end_offset)``: the IMU samples of ``[ta, tb]``.
+
+    ``ends="snap"``: the samples nearest to ``ta`` and ``tb`` and those between
+    (``end_offset`` = the larger time gap); ``"interpolate"``: the samples strictly
+    inside, plus linearly interpolated samples at ``ta`` and ``tb`` (samples within
+    ``snap_tol`` of an end are taken as the end).  See the module docstring.
+    """
     if ends == "snap":
         ka = int(np.argmin(np.abs(t_imu - ta)))
         kb = int(np.argmin(np.abs(t_imu - tb)))
@@ -299,22 +308,22 @@ def _segment_samples(t_imu, acc, gyr, ta, tb, ends, snap_tol):
 
 
 def _factor_stats(t, acc, gyr, pose_i, sb_i, pose_j, sb_j, noise, gravity):
-    pre = _imu.preintegrate(t, acc, gyr, sb_i[3:6], sb_i[6:9], noise, keep_samples=False, max_gap=math.inf)
-    r = _imu.residual(pose_i, sb_i, pose_j, sb_j, pre, gravity)
+    pre = _imu.preintegrate(t, acc, gyr, sb_i[SB_BA], sb_i[SB_BG], noise, keep_samples=False, max_gap=math.inf)
+    r = _imu_factor.residual(pose_i, sb_i, pose_j, sb_j, pre, gravity)
     S = 0.5 * (pre.covariance + pre.covariance.T)
     L = jnp.linalg.cholesky(S)
     z = solve_triangular(L, r, lower=True)
-    # the leading block of chol(Σ) is chol of the leading block: z[:9] whitens [r_p, r_q, r_v]
-    # with the marginal Σ[:9, :9]
+    # the leading block of chol(Σ) is chol of the leading block: z[R_MOTION] (the first 9)
+    # whitens [r_p, r_q, r_v] with the marginal Σ[:9, :9]
     c15 = jnp.sum(z * z)
-    c9 = jnp.sum(z[:9] ** 2)
+    c9 = jnp.sum(z[R_MOTION] ** 2)
 
     def marginal(idx):
         Ls = jnp.linalg.cholesky(S[jnp.ix_(idx, idx)])
         zs = solve_triangular(Ls, r[idx], lower=True)
         return jnp.sum(zs * zs)
 
-    return r, jnp.sqrt(jnp.diag(S)), c15, c9, marginal(np.arange(3, 6)), marginal(_IDX_PV)
+    return r, jnp.sqrt(jnp.diag(S)), c15, c9, marginal(np.r_[R_Q]), marginal(_IDX_PV)
 
 
 _batched_stats = jax.jit(jax.vmap(_factor_stats, in_axes=(0, 0, 0, 0, 0, 0, 0, None, None)))
@@ -377,7 +386,7 @@ def evaluate_segment(
 
     poses = np.asarray(gt.poses, dtype=np.float64)
     sbs = np.asarray(gt.speed_bias, dtype=np.float64)
-    segs = [(a, b) + _segment_samples(t_imu, acc, gyr, t_gt[a], t_gt[b], ends, snap_tol) for a, b in pairs]
+    segs = [(a, b) + segment_samples(t_imu, acc, gyr, t_gt[a], t_gt[b], ends, snap_tol) for a, b in pairs]
 
     n = len(segs)
     out = {

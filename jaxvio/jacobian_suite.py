@@ -7,6 +7,7 @@ Each entry builds a random linearization point and returns
 
 from __future__ import annotations
 
+import jax.numpy as jnp
 import numpy as np
 
 from .check import check_jacobian
@@ -35,13 +36,15 @@ def _curve_poly(rng):
 
 
 def _vision(rng):
-    from . import pose, so3, vision
+    from . import pose, so3
+    from .factors import vision
     from .manifold import POSE
 
+    j = jnp.asarray  # the test points are built in JAX (as every release built them), so the table keeps its digits
     q = rng.normal(size=4)
-    pose_i = pose.make(rng.normal(size=3), q / np.linalg.norm(q))
-    pose_j = pose.compose(pose_i, pose.make(rng.normal(scale=0.3, size=3), so3.exp(rng.normal(scale=0.1, size=3))))
-    T_bc = pose.make(rng.normal(scale=0.05, size=3), so3.exp(rng.normal(size=3)))
+    pose_i = pose.make(j(rng.normal(size=3)), j(q / np.linalg.norm(q)))
+    pose_j = pose.compose(pose_i, pose.make(j(rng.normal(scale=0.3, size=3)), so3.exp(j(rng.normal(scale=0.1, size=3)))))
+    T_bc = pose.make(j(rng.normal(scale=0.05, size=3)), so3.exp(j(rng.normal(size=3))))
     uv_i, uv_j = rng.uniform(-0.4, 0.4, size=2), rng.uniform(-0.4, 0.4, size=2)
     lam = np.array([rng.uniform(0.1, 0.5)])
     return (lambda a, b, c, l: vision.residual(a, b, c, l[0], uv_i, uv_j),
@@ -52,6 +55,7 @@ def _vision(rng):
 
 def _imu(rng):
     from . import imu, so3
+    from .factors import imu as imu_factor
     from .manifold import POSE
 
     t = np.linspace(0.0, 0.5, 101)
@@ -59,11 +63,12 @@ def _imu(rng):
     acc = np.stack([0.5 * np.sin(3 * t), 0.3 * np.cos(2 * t), 9.81 + 0.2 * np.sin(5 * t)], axis=1) + ba
     gyr = np.stack([0.5 * np.sin(2 * t), -0.3 * np.cos(t), 0.8 + 0.4 * t], axis=1) + bg
     pre = imu.preintegrate(t, acc, gyr, ba, bg, imu.ImuNoise.euroc())
-    pose_i = np.concatenate([rng.normal(size=3), np.asarray(so3.exp(rng.normal(size=3)))])
+    pose_i = np.concatenate([rng.normal(size=3), np.asarray(so3.exp(jnp.asarray(rng.normal(size=3))))])
     sb_i = np.concatenate([rng.normal(size=3), ba + 0.05 * rng.normal(size=3), bg + 0.02 * rng.normal(size=3)])
-    pose_j = np.concatenate([rng.normal(size=3), np.asarray(so3.exp(rng.normal(size=3)))])
+    pose_j = np.concatenate([rng.normal(size=3), np.asarray(so3.exp(jnp.asarray(rng.normal(size=3))))])
     sb_j = rng.normal(size=9)
-    return (lambda a, b, c, d: imu.residual(a, b, c, d, pre), lambda a, b, c, d: imu.jacobians(a, b, c, d, pre),
+    return (lambda a, b, c, d: imu_factor.residual(a, b, c, d, pre),
+            lambda a, b, c, d: imu_factor.jacobians(a, b, c, d, pre),
             (pose_i, sb_i, pose_j, sb_j), (POSE, EUCLIDEAN, POSE, EUCLIDEAN), None,
             ["pose_i", "speed_bias_i", "pose_j", "speed_bias_j"])
 

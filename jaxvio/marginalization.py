@@ -33,8 +33,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import pose as _pose
-from .problem import FRAME_DIM, Prior, WindowData, WindowProblem, WindowState
+from .problem import Prior, WindowData, WindowProblem, WindowState
 from .solver import xla_options as _xla_options
+from .state_layout import FRAME_DIM, SPEED_BIAS_DIM
 
 __all__ = ["marginalize_frame", "marginalize_oldest", "pinv_psd", "sqrt_form"]
 
@@ -92,7 +93,7 @@ def marginalize_frame(problem: WindowProblem, x: WindowState, data: WindowData, 
     mi = np.arange(m * frame, m * (frame + 1))
     ki = (m * others[:, None] + np.arange(m)).reshape(-1)
     poses_lin = jnp.concatenate([x.poses[others], _pose.identity()[None]], axis=0)
-    sb_lin = jnp.concatenate([x.speed_bias[others], jnp.zeros((1, 9))], axis=0)
+    sb_lin = jnp.concatenate([x.speed_bias[others], jnp.zeros((1, SPEED_BIAS_DIM))], axis=0)
 
     if factors:
         sys, _ = problem.linearize(x, _terms(data, frame))

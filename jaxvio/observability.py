@@ -56,7 +56,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import so3
-from .problem import FRAME_DIM, Prior, WindowData, WindowProblem, WindowState
+from .problem import Prior, WindowData, WindowProblem, WindowState
+from .state_layout import DX_BA, DX_P, DX_THETA, DX_V, FRAME_DIM, POSE_P, POSE_Q, SB_V
 
 BLOCKS = ("position", "rotation", "velocity", "acc_bias", "gyro_bias")
 #: typical magnitudes: a marginal standard deviation above these counts as undetermined
@@ -127,12 +128,12 @@ def _rotation_direction(e, poses, sbs, gravity):
     """Frame tangents ``(n, 15)`` of a global rotation ``ε e`` of the world about the
     first frame, gravity held fixed (the accelerometer bias absorbs its change)."""
     out = np.zeros((poses.shape[0], FRAME_DIM))
-    Rs = np.asarray(jax.vmap(so3.to_matrix)(jnp.asarray(poses[:, 3:])))
+    Rs = np.asarray(jax.vmap(so3.to_matrix)(jnp.asarray(poses[:, POSE_Q])))
     for k, (pose, sb, R) in enumerate(zip(poses, sbs, Rs)):
-        out[k, 0:3] = np.cross(e, pose[:3] - poses[0, :3])
-        out[k, 3:6] = R.T @ e
-        out[k, 6:9] = np.cross(e, sb[:3])
-        out[k, 9:12] = R.T @ np.cross(e, gravity)
+        out[k, DX_P] = np.cross(e, pose[POSE_P] - poses[0, POSE_P])
+        out[k, DX_THETA] = R.T @ e
+        out[k, DX_V] = np.cross(e, sb[SB_V])
+        out[k, DX_BA] = R.T @ np.cross(e, gravity)
     return out
 
 
@@ -153,13 +154,13 @@ def named_directions(poses, sbs, inv_depth, n, lm_live, gravity) -> dict:
     gauge = []
     for axis in np.eye(3):
         t = np.zeros((n, FRAME_DIM))
-        t[:, 0:3] = axis
+        t[:, DX_P] = axis
         gauge.append(full(t))
     gauge.append(full(_rotation_direction(np.array([0.0, 0.0, 1.0]), p, sb, gravity)))
     tilt = [full(_rotation_direction(e, p, sb, gravity)) for e in np.eye(3)[:2]]
     s = np.zeros((n, FRAME_DIM))
-    s[:, 0:3] = p[:, :3] - p[0, :3]
-    s[:, 6:9] = sb[:, :3]
+    s[:, DX_P] = p[:, POSE_P] - p[0, POSE_P]
+    s[:, DX_V] = sb[:, SB_V]
     return dict(gauge=np.array(gauge).T, tilt=np.array(tilt).T, scale=full(s, -inv_depth)[:, None])
 
 

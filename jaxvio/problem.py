@@ -14,11 +14,11 @@ The factors are :class:`~jaxvio.solver.factor_group.FactorGroup` s, summed by th
 assembly engine (:func:`jaxvio.solver.assembly.schur_system`):
 
 * **IMU** (slot ``k`` → ``k+1``, ``F−1`` of them, :data:`IMU_FACTOR`):
-  :func:`jaxvio.imu.residual`, whitened by the square-root information of the
+  :func:`jaxvio.factors.imu.residual`, whitened by the square-root information of the
   preintegrated covariance, plain L2.
 * **visual** (:meth:`WindowProblem.visual_factor`): a compacted list of ``K``
   observations, entry ``k`` = (landmark slot, target frame slot, normalized ``uv``) with
-  a mask; the host slot is the landmark's.  :func:`jaxvio.vision.residual_in_frames`
+  a mask; the host slot is the landmark's.  :func:`jaxvio.factors.vision.residual_in_frames`
   from each frame's ``T_wc`` (computed once per frame), whitened by ``vis_sqrt_info``
   (VINS-Mono: 460/1.5), robust kernel, first-order or with the Triggs correction.
 * **user groups** (``WindowData.factors``): any further factor groups over the same
@@ -26,9 +26,9 @@ assembly engine (:func:`jaxvio.solver.assembly.schur_system`):
 * **prior** (marginalization): a linear factor ``r = r₀ + J₀ (x ⊟ x_lin)`` over the
   frame tangents, a dense term of the assembly.
 
-:class:`SchurSystem` solves the damped normal equations by eliminating the landmarks
-(1×1 blocks), a dense Cholesky of the reduced ``15F×15F`` system, and
-back-substitution.  The LM loop is :func:`jaxvio.solver.lm.solve`, the same as for
+:class:`~jaxvio.solver.schur.SchurSystem` solves the damped normal equations by
+eliminating the landmarks (1×1 blocks), a dense Cholesky of the reduced ``15F×15F``
+system, and back-substitution.  The LM loop is :func:`jaxvio.solver.lm.solve`, the same as for
 every other problem.
 """
 
@@ -40,18 +40,16 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import imu as _imu
 from . import pose as _pose
 from . import robust as _robust
 from . import so3
+from .factors import imu as _imu_factor
 from .factors import vision as _vision
 from .solver import assembly as _assembly
 from .solver import factor_group as _fg
 from .solver.factor_group import Factor, FactorGroup, Var
-from .solver.schur import LeadingRowsCross, SchurSystem  # noqa: F401  (re-exported)
-
-FRAME_DIM = 15
-POSE_DIM = 6  # [δp, δθ]: the leading coordinates of a frame tangent that landmarks touch
+from .state_layout import (DX_BA, DX_BG, DX_P, DX_POSE, DX_SPEED_BIAS, DX_THETA, DX_V, FRAME_DIM, IMU_RESIDUAL_DIM,
+                           POSE_DIM, POSE_P, POSE_Q, POSE_SIZE, SPEED_BIAS_DIM)
 
 # ----------------------------------------------------------------------------- pytrees
 
@@ -134,15 +132,16 @@ def first_frame_prior(F: int, poses, speed_biases, *, position: float, yaw: floa
     poses, speed_biases = np.asarray(poses, np.float64), np.asarray(speed_biases, np.float64)
     n = FRAME_DIM * F
     J = np.zeros((n, n))
-    J[0:3, 0:3] = np.eye(3) / position
-    R0 = np.asarray(so3.to_matrix(poses[0, 3:]))
-    J[3, 3:6] = R0[2] / yaw  # δyaw ≈ e_zᵀ R δθ
-    J[4:7, 9:12] = np.eye(3) / acc_bias
-    J[7:10, 12:15] = np.eye(3) / gyro_bias
+    # rows: position 0-2, yaw 3, b_a 4-6, b_g 7-9, tilt 10-11, velocity 12-14 (the prior's own order)
+    J[0:3, DX_P] = np.eye(3) / position
+    R0 = np.asarray(so3.to_matrix(poses[0, POSE_Q]))
+    J[3, DX_THETA] = R0[2] / yaw  # δyaw ≈ e_zᵀ R δθ
+    J[4:7, DX_BA] = np.eye(3) / acc_bias
+    J[7:10, DX_BG] = np.eye(3) / gyro_bias
     if tilt is not None:
-        J[10:12, 3:6] = R0[:2] / tilt
+        J[10:12, DX_THETA] = R0[:2] / tilt
     if velocity is not None:
-        J[12:15, 6:9] = np.eye(3) / velocity
+        J[12:15, DX_V] = np.eye(3) / velocity
     return Prior(J, np.zeros(n), poses.copy(), speed_biases.copy())
 
 
@@ -198,22 +197,24 @@ def check_window(x: WindowState, data: WindowData) -> None:
     obs, uv = np.asarray(data.obs_mask, bool), np.asarray(data.obs_uv)
     o_lm, o_fr = np.asarray(data.obs_landmark), np.asarray(data.obs_frame)
     host = np.asarray(data.host)
-    want = {"poses": (poses.shape, (F, 7)), "speed_bias": (sb.shape, (F, 9)), "frame_mask": (fm.shape, (F,)),
+    want = {"poses": (poses.shape, (F, POSE_SIZE)), "speed_bias": (sb.shape, (F, SPEED_BIAS_DIM)),
+            "frame_mask": (fm.shape, (F,)),
             "lm_mask": (lm.shape, (M,)), "host": (host.shape, (M,)), "obs_mask": (obs.shape, (K,)),
             "obs_landmark": (o_lm.shape, (K,)), "obs_frame": (o_fr.shape, (K,)),
             "obs_uv": (uv.shape, (K, 2)), "uv_host": (np.shape(data.uv_host), (M, 2)),
-            "imu_mask": (np.shape(data.imu_mask), (F - 1,)), "imu_sqrt_info": (np.shape(data.imu_sqrt_info), (F - 1, 15, 15)),
+            "imu_mask": (np.shape(data.imu_mask), (F - 1,)),
+            "imu_sqrt_info": (np.shape(data.imu_sqrt_info), (F - 1, IMU_RESIDUAL_DIM, IMU_RESIDUAL_DIM)),
             "prior.J": (np.shape(p.J), (FRAME_DIM * F, FRAME_DIM * F)),
-            "prior.r": (np.shape(p.r), (FRAME_DIM * F,)), "prior.poses_lin": (np.shape(p.poses_lin), (F, 7)),
-            "prior.speed_bias_lin": (np.shape(p.speed_bias_lin), (F, 9)),
-            "T_bc": (np.shape(data.T_bc), (7,)), "gravity": (np.shape(data.gravity), (3,)),
+            "prior.r": (np.shape(p.r), (FRAME_DIM * F,)), "prior.poses_lin": (np.shape(p.poses_lin), (F, POSE_SIZE)),
+            "prior.speed_bias_lin": (np.shape(p.speed_bias_lin), (F, SPEED_BIAS_DIM)),
+            "T_bc": (np.shape(data.T_bc), (POSE_SIZE,)), "gravity": (np.shape(data.gravity), (3,)),
             "vis_sqrt_info": (np.shape(data.vis_sqrt_info), ())}
     for name, (got, exp) in want.items():
         if tuple(got) != exp:
             raise ValueError(f"window: {name} has shape {tuple(got)}, expected {exp} for {F} frame, {M} landmark "
                              f"and {K} observation slots")
     T_bc, vis = np.asarray(data.T_bc), float(data.vis_sqrt_info)
-    if not (np.all(np.isfinite(T_bc)) and abs(np.linalg.norm(T_bc[3:]) - 1.0) <= 1e-6):
+    if not (np.all(np.isfinite(T_bc)) and abs(np.linalg.norm(T_bc[POSE_Q]) - 1.0) <= 1e-6):
         raise ValueError(f"window: T_bc must be a finite pose [p, q] with a unit quaternion, got {T_bc}")
     if not np.all(np.isfinite(np.asarray(data.gravity))):
         raise ValueError(f"window: gravity must be finite, got {np.asarray(data.gravity)}")
@@ -222,12 +223,12 @@ def check_window(x: WindowState, data: WindowData) -> None:
     live = fm.copy()
     lin_p, lin_sb = np.asarray(p.poses_lin)[live], np.asarray(p.speed_bias_lin)[live]
     if not (np.all(np.isfinite(lin_p)) and np.all(np.isfinite(lin_sb))
-            and np.all(np.abs(np.linalg.norm(lin_p[:, 3:], axis=1) - 1.0) <= 1e-6)):
+            and np.all(np.abs(np.linalg.norm(lin_p[:, POSE_Q], axis=1) - 1.0) <= 1e-6)):
         raise ValueError("window: the prior's linearization point (prior.poses_lin, prior.speed_bias_lin) must be "
                          "finite with unit quaternions on live frames")
     if not np.all(np.isfinite(poses[live])) or not np.all(np.isfinite(sb[live])):
         raise ValueError("window: the state of a live frame is not finite")
-    qn = np.linalg.norm(poses[live, 3:], axis=1)
+    qn = np.linalg.norm(poses[live, POSE_Q], axis=1)
     if np.any(np.abs(qn - 1.0) > 1e-6):
         raise ValueError(f"window: pose quaternions must have unit norm (got norms {qn[np.abs(qn - 1) > 1e-6][:3]}); "
                          "normalize them")
@@ -281,35 +282,35 @@ def check_window(x: WindowState, data: WindowData) -> None:
 
 def frame_plus(pose, sb, d):
     """``x_k ⊞ δx_k`` for one frame."""
-    return _pose.plus(pose, d[:6]), sb + d[6:]
+    return _pose.plus(pose, d[DX_POSE]), sb + d[DX_SPEED_BIAS]
 
 
 def frame_minus(pose, sb, pose0, sb0):
     """``x ⊟ x₀`` (15,) so that ``x₀ ⊞ (x ⊟ x₀) = x``."""
-    return jnp.concatenate([pose[:3] - pose0[:3], so3.minus(pose[3:], pose0[3:]), sb - sb0])
+    return jnp.concatenate([pose[POSE_P] - pose0[POSE_P], so3.minus(pose[POSE_Q], pose0[POSE_Q]), sb - sb0])
 
 
 # ----------------------------------------------------------------------------- the factors
 
 #: Variables of the window: a frame's pose (tangent coordinates 0-5 of its block), its
 #: speed-bias (6-14), a landmark's inverse depth.
-POSE = Var("poses", "p", 0, 6, _pose.plus)
-SPEED_BIAS = Var("speed_bias", "p", 6, 9)
+POSE = Var("poses", "p", DX_POSE.start, POSE_DIM, _pose.plus)
+SPEED_BIAS = Var("speed_bias", "p", DX_SPEED_BIAS.start, SPEED_BIAS_DIM)
 INV_DEPTH = Var("inv_depth", "l", 0, 1)
-#: A pose seen through the camera: the factor receives :func:`jaxvio.vision.camera_frame`
+#: A pose seen through the camera: the factor receives :func:`jaxvio.factors.vision.camera_frame`
 #: (``T_wb`` and ``T_wc = T_wb T_bc``), computed once per frame.
-CAMERA_POSE = Var("poses", "p", 0, 6, _pose.plus, prepare=_vision.camera_frame)
+CAMERA_POSE = Var("poses", "p", DX_POSE.start, POSE_DIM, _pose.plus, prepare=_vision.camera_frame)
 
 
 def _imu_residual(v, z, c):
-    return _imu.residual(v[0], v[1], v[2], v[3], z[0], c[0])
+    return _imu_factor.residual(v[0], v[1], v[2], v[3], z[0], c[0])
 
 
 def _imu_jacobian(v, z, c):
-    return _imu.jacobians(v[0], v[1], v[2], v[3], z[0], c[0])
+    return _imu_factor.jacobians(v[0], v[1], v[2], v[3], z[0], c[0])
 
 
-#: IMU factor between frames k and k+1: :func:`jaxvio.imu.residual` (seed eqs. 33, 77-87).
+#: IMU factor between frames k and k+1: :func:`jaxvio.factors.imu.residual` (seed eqs. 33, 77-87).
 IMU_FACTOR = Factor("imu", _imu_residual, (POSE, SPEED_BIAS, POSE, SPEED_BIAS), (0, 0, 1, 1), _imu_jacobian)
 
 
@@ -371,8 +372,9 @@ def _scale_rotation_rows(A, Jr_inv):
     XLA a copy of it first."""
     F = Jr_inv.shape[0]
     A = A.reshape(F, FRAME_DIM, A.shape[1])
-    rot = [sum(Jr_inv[:, j, i, None] * A[:, 3 + j] for j in range(3)) for i in range(3)]
-    return jnp.concatenate([A[:, :3], jnp.stack(rot, axis=1), A[:, 6:]], axis=1).reshape(F * FRAME_DIM, -1)
+    rot = [sum(Jr_inv[:, j, i, None] * A[:, DX_THETA.start + j] for j in range(3)) for i in range(3)]
+    out = jnp.concatenate([A[:, DX_P], jnp.stack(rot, axis=1), A[:, DX_THETA.stop:]], axis=1)
+    return out.reshape(F * FRAME_DIM, -1)
 
 
 def _scale_rotation_columns(A, Jr_inv):
@@ -380,8 +382,9 @@ def _scale_rotation_columns(A, Jr_inv):
     15-column frame block right-multiplied by ``Jr_inv[k]`` (elementwise, as above)."""
     F = Jr_inv.shape[0]
     A = A.reshape(A.shape[0], F, FRAME_DIM)
-    rot = [sum(A[:, :, 3 + j] * Jr_inv[None, :, j, i] for j in range(3)) for i in range(3)]
-    return jnp.concatenate([A[:, :, :3], jnp.stack(rot, axis=2), A[:, :, 6:]], axis=2).reshape(A.shape[0], -1)
+    rot = [sum(A[:, :, DX_THETA.start + j] * Jr_inv[None, :, j, i] for j in range(3)) for i in range(3)]
+    out = jnp.concatenate([A[:, :, DX_P], jnp.stack(rot, axis=2), A[:, :, DX_THETA.stop:]], axis=2)
+    return out.reshape(A.shape[0], -1)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -477,12 +480,12 @@ class WindowProblem:
         """
         F = x.poses.shape[0]
         Jr_inv = WindowProblem.prior_rotation_blocks(x, data)
-        return jnp.tile(jnp.eye(FRAME_DIM), (F, 1, 1)).at[:, 3:6, 3:6].set(Jr_inv)
+        return jnp.tile(jnp.eye(FRAME_DIM), (F, 1, 1)).at[:, DX_THETA, DX_THETA].set(Jr_inv)
 
     @staticmethod
     def prior_rotation_blocks(x: WindowState, data: WindowData):
         """``(F, 3, 3)``: ``J_r⁻¹(φ_k)``, the rotation blocks of :meth:`prior_tangent_blocks`."""
-        phi = jax.vmap(so3.minus)(x.poses[:, 3:], data.prior.poses_lin[:, 3:])
+        phi = jax.vmap(so3.minus)(x.poses[:, POSE_Q], data.prior.poses_lin[:, POSE_Q])
         return jax.vmap(so3.right_jacobian_inv)(phi)
 
     def prior_jacobian(self, x: WindowState, data: WindowData):

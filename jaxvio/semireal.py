@@ -96,8 +96,7 @@ import numpy as np
 from . import demo as _demo
 from . import so3
 from .datasets.sequence import Features, Sequence
-from .eval import _qconj, _qmul, _qrotate
-from .imu_eval import _segment_samples
+from .imu_eval import segment_samples
 from .estimator import WindowConfig
 from . import initialization as _init
 
@@ -164,8 +163,8 @@ def interpolate_poses(t_src, poses, t) -> np.ndarray:
     k, s = _bracket(t_src, t, "interpolate_poses")
     q = P[:, 3:] / np.linalg.norm(P[:, 3:], axis=1, keepdims=True)
     q0, q1 = q[k], q[k + 1]
-    phi = np.asarray(_log(_qmul(_qconj(q0), q1)))
-    qt = _qmul(q0, np.asarray(_exp(s[:, None] * phi)))
+    phi = np.asarray(_log(so3.mul(so3.conj(q0), q1)))
+    qt = so3.mul(q0, np.asarray(_exp(s[:, None] * phi)))
     p = (1.0 - s)[:, None] * P[k, :3] + s[:, None] * P[k + 1, :3]
     return np.concatenate([p, qt / np.linalg.norm(qt, axis=1, keepdims=True)], axis=1)
 
@@ -175,8 +174,8 @@ def camera_poses(body_poses, T_bc) -> np.ndarray:
     B = np.asarray(body_poses, dtype=np.float64)
     T = np.asarray(T_bc, dtype=np.float64)
     q_bc = np.broadcast_to(T[3:], B[:, 3:].shape)
-    return np.concatenate([B[:, :3] + _qrotate(B[:, 3:], np.broadcast_to(T[:3], B[:, :3].shape)),
-                           _qmul(B[:, 3:], q_bc)], axis=1)
+    return np.concatenate([B[:, :3] + so3.rotate(B[:, 3:], np.broadcast_to(T[:3], B[:, :3].shape)),
+                           so3.mul(B[:, 3:], q_bc)], axis=1)
 
 
 # ---------------------------------------------------------------------------
@@ -318,7 +317,7 @@ def _room_points(rng, centres, n, margin, wall_fraction, clearance):
 
 def _project(T_wc, points, intr, size, min_depth, max_depth):
     """Normalized ``uv`` (P, 2) of ``points`` in camera ``T_wc`` and their visibility (P,)."""
-    pc = _qrotate(np.broadcast_to(_qconj(T_wc[3:]), (points.shape[0], 4)), points - T_wc[:3])
+    pc = so3.rotate(np.broadcast_to(so3.conj(T_wc[3:]), (points.shape[0], 4)), points - T_wc[:3])
     z = pc[:, 2]
     front = (z > min_depth) & (z < max_depth)
     zs = np.where(front, z, 1.0)
@@ -461,7 +460,7 @@ class SemiRealSequence:
         """Real IMU samples over ``[t0, t1]`` with interpolated end samples (an IMU
         sample within 1 µs of an end is used as it is): ``(t, acc, gyr)``."""
         imu = self.source.imu
-        t, a, g, _ = _segment_samples(imu.t, imu.acc, imu.gyro, t0, t1, "interpolate", 1e-6)
+        t, a, g, _ = segment_samples(imu.t, imu.acc, imu.gyro, t0, t1, "interpolate", 1e-6)
         return t, a, g
 
 

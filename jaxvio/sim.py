@@ -95,7 +95,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import so3
+from . import pose, so3
 
 __all__ = [
     "K_STANDARD",
@@ -121,7 +121,7 @@ SCENARIOS = ("standard", "static", "constant_twist", "pure_rotation")
 #: Rotation camera -> body of the course's extrinsic: optical axis = −x_body.
 R_BC = np.array([[0.0, 0.0, -1.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
 #: ``T_bc`` (camera in body) as a pose (7,).
-T_BC = np.concatenate([[0.05, 0.04, 0.03], np.asarray(so3.from_matrix(jnp.asarray(R_BC)))])
+T_BC = pose.make(np.array([0.05, 0.04, 0.03]), so3.from_matrix(R_BC))
 
 
 # ---------------------------------------------------------------------------
@@ -218,28 +218,6 @@ _KEYS = ("position", "velocity", "acceleration", "quaternion", "angular_velocity
 _CHUNK = 1024
 
 
-def _np_quat_matrix(q: np.ndarray) -> np.ndarray:
-    """Rotation matrices (N, 3, 3) of quaternions (N, 4) ``[w, x, y, z]`` (numpy)."""
-    w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
-    return np.stack(
-        [
-            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], axis=-1),
-            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], axis=-1),
-            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=-1),
-        ],
-        axis=-2,
-    )
-
-
-def _np_quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Hamilton products (N, 4) of quaternions (N, 4) and (4,) (numpy)."""
-    w1, v1 = a[:, :1], a[:, 1:]
-    w2, v2 = b[0], b[1:]
-    w = w1[:, 0] * w2 - v1 @ v2
-    v = w1 * v2 + w2 * v1 + np.cross(v1, v2)
-    return np.concatenate([w[:, None], v], axis=1)
-
-
 def _euler_trajectory(name, pos, vel, acc, rpy, rpy_dot) -> Trajectory:
     return Trajectory(
         name=name,
@@ -311,7 +289,7 @@ def constant_twist_trajectory(
     vb = jnp.asarray(v_b, dtype=jnp.float64)
     p0 = jnp.asarray(p0, dtype=jnp.float64)
     q0 = jnp.asarray(q0, dtype=jnp.float64)
-    q0 = q0 / jnp.linalg.norm(q0)
+    q0 = so3.normalize(q0)
     wxv = jnp.cross(w, vb)
 
     def quat(t):
@@ -662,24 +640,18 @@ def simulate(
     t_cam = t_cam[t_cam <= t_imu[-1] + 1e-12]
     n_cam = t_cam.shape[0]
     sc = traj.evaluate(t_cam)
-    body = np.concatenate([sc["position"], sc["quaternion"]], axis=1)
-    R_wb_cam = _np_quat_matrix(body[:, 3:])
-    cams = np.concatenate(
-        [body[:, :3] + R_wb_cam @ T_bc[:3], _np_quat_mul(body[:, 3:], T_bc[3:])], axis=1
-    )  # T_wc = T_wb · T_bc
+    body = pose.make(sc["position"], sc["quaternion"])
+    cams = pose.camera_from_body(body, T_bc)  # T_wc = T_wb · T_bc
     cam_imu_index = np.searchsorted(t_imu, t_cam + 1e-12, side="right") - 1
     interp = lambda x: np.stack([np.interp(t_cam, t_imu, x[:, i]) for i in range(3)], axis=1)  # noqa: E731
 
     # ---- landmarks and observations ----------------------------------------
     house = house_landmarks()
     landmarks = np.concatenate([house, _random_cloud(rng_lm, n_random_landmarks)], axis=0)
-    R_wc = _np_quat_matrix(cams[:, 3:])  # (F, 3, 3)
-    # p_c[f, m] = R_wcᵀ (P_m − p_wc)
-    pc = np.einsum("fji,fmj->fmi", R_wc, landmarks[None, :, :] - cams[:, None, :3])
-    z = pc[..., 2]
+    # (u, v) = (x/z, y/z) of [x, y, z] = R_wcᵀ (P_m − p_wc), for every frame f and landmark m
+    uv_all, z = pose.project(cams[:, None, :], landmarks[None, :, :])
     in_front = z > min_depth
-    zs = np.where(in_front, z, 1.0)
-    u, v = pc[..., 0] / zs, pc[..., 1] / zs
+    u, v = uv_all[..., 0], uv_all[..., 1]
     cx, cy = width / 2.0, height / 2.0
     px, py = focal * u + cx, focal * v + cy
     visible = in_front & (px >= 0) & (px < width) & (py >= 0) & (py < height)

@@ -29,7 +29,9 @@ import numpy as np
 
 from . import imu as _imu
 from . import validate as _validate
-from .problem import FRAME_DIM, WindowData, WindowState, first_frame_prior, Prior
+from .factors import imu as _imu_factor
+from .problem import WindowData, WindowState, first_frame_prior, Prior
+from .state_layout import FRAME_DIM, POSE_P, POSE_Q, POSE_SIZE, SB_BA, SB_BG, SPEED_BIAS_DIM
 from .triangulation import camera_from_body, triangulate
 
 __all__ = ["build_window", "window_from_sequence", "WindowInfo", "DEFAULT_PRIOR_SIGMAS"]
@@ -91,13 +93,13 @@ def build_window(poses, speed_biases, imu, observations, *, T_bc, noise=None, gr
     """
     _validate.require_x64("build_window")
     poses = _validate.as_float64_array(poses, "build_window: poses")
-    if poses.ndim != 2 or poses.shape[1] != 7 or poses.shape[0] < 2:
+    if poses.ndim != 2 or poses.shape[1] != POSE_SIZE or poses.shape[0] < 2:
         _err(f"poses must have shape (n, 7) with n >= 2, got {poses.shape}")
     n = poses.shape[0]
-    poses[:, 3:] = _validate.unit_quaternions(poses[:, 3:], "build_window: poses quaternions")
-    sbs = _validate.as_float64_array(speed_biases, "build_window: speed_biases", (n, 9))
-    T_bc = _validate.as_float64_array(T_bc, "build_window: T_bc", (7,))
-    T_bc[3:] = _validate.unit_quaternions(T_bc[3:], "build_window: T_bc quaternion")
+    poses[:, POSE_Q] = _validate.unit_quaternions(poses[:, POSE_Q], "build_window: poses quaternions")
+    sbs = _validate.as_float64_array(speed_biases, "build_window: speed_biases", (n, SPEED_BIAS_DIM))
+    T_bc = _validate.as_float64_array(T_bc, "build_window: T_bc", (POSE_SIZE,))
+    T_bc[POSE_Q] = _validate.unit_quaternions(T_bc[POSE_Q], "build_window: T_bc quaternion")
     gravity = _validate.as_float64_array(_imu.G_W if gravity is None else gravity, "build_window: gravity", (3,))
     vis = float(vis_sqrt_info)
     if not (np.isfinite(vis) and vis > 0):
@@ -116,7 +118,7 @@ def build_window(poses, speed_biases, imu, observations, *, T_bc, noise=None, gr
         if not isinstance(noise, _imu.ImuNoise):
             _err(f"imu[{k}] is raw samples: pass noise=jaxvio.imu.ImuNoise(...) to preintegrate them")
         try:
-            pre = _imu.preintegrate(*item, sbs[k, 3:6], sbs[k, 6:9], noise, keep_samples=False)
+            pre = _imu.preintegrate(*item, sbs[k, SB_BA], sbs[k, SB_BG], noise, keep_samples=False)
         except ValueError as e:
             _err(f"imu[{k}]: {e}")
         pres.append(dataclasses.replace(pre, samples=None))
@@ -204,7 +206,7 @@ def build_window(poses, speed_biases, imu, observations, *, T_bc, noise=None, gr
     o_lm[:n_used], o_fr[:n_used], o_uv[:n_used], o_mask[:n_used] = slot[ent], fidx[ent], uv[ent], True
     pose_cap = np.tile([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0], (F, 1))
     pose_cap[:n] = poses
-    sb_cap = np.zeros((F, 9))
+    sb_cap = np.zeros((F, SPEED_BIAS_DIM))
     sb_cap[:n] = sbs
     lam_cap = np.ones(M)
     lam_cap[:L] = inv_depth
@@ -214,7 +216,7 @@ def build_window(poses, speed_biases, imu, observations, *, T_bc, noise=None, gr
     # ---- IMU factors of the capacity (empty slots: a copy of the first, masked)
     pres = pres + [pres[0]] * (F - 1 - len(pres))
     stacked = jax.tree_util.tree_map(lambda *a: np.stack([np.asarray(v) for v in a]), *pres)
-    L_imu = np.stack([np.asarray(_imu.sqrt_information(p.covariance)) for p in pres])
+    L_imu = np.stack([np.asarray(_imu_factor.sqrt_information(p.covariance)) for p in pres])
     if not np.all(np.isfinite(L_imu[: n - 1])):
         _err("imu: a preintegrated covariance gives a non-finite square-root information")
 
@@ -266,7 +268,7 @@ def window_from_sequence(seq, frames, *, position_sigma: float = 0.0, seed: int 
         _err(f"frames must be at least two increasing frame indices, got {frames}")
     gt = np.asarray(seq.body_poses)[frames]
     poses = gt.copy()
-    poses[1:, :3] += np.random.default_rng(seed).normal(scale=position_sigma, size=(frames.size - 1, 3))
+    poses[1:, POSE_P] += np.random.default_rng(seed).normal(scale=position_sigma, size=(frames.size - 1, 3))
     sbs = np.array([seq.speed_bias(int(j)) for j in frames])
     t = np.asarray(seq.t_cam)
     imu = [seq.imu_segment(t[a], t[b]) for a, b in zip(frames[:-1], frames[1:])]

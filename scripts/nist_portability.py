@@ -86,7 +86,7 @@ def main(argv=None):
 
     import jax
     import numpy as np
-    from bench_nist import cpu_name  # this script's folder is on sys.path
+    from jaxvio.bench.common import cpu_name
 
     cpu = cpu_name()
     print(f"# NIST LRE across instruction sets ({', '.join(isas)}) x linear solvers ({', '.join(SOLVERS)})\n")

@@ -302,8 +302,8 @@ def test_schur_1x1_blocks_as_before(rng):
     np.testing.assert_allclose(dx, np.linalg.solve(H + np.diag(D), rhs), rtol=1e-9)
     S, r, cinv = system.reduced(jnp.asarray(D))
     np.testing.assert_allclose(cinv, 1.0 / (h_ll + 1e-2), rtol=1e-15)
-    from jaxvio.problem import SchurSystem as Reexported
-    assert Reexported is SchurSystem
+    from jaxvio import problem
+    assert not hasattr(problem, "SchurSystem")  # one import path: jaxvio.solver.schur
 
 
 def test_pair_layout(rng):

@@ -58,10 +58,10 @@ def test_batched_solve_in_groups_equals_one_call(batch_of_windows, chunk):
 def test_no_recompilation_when_only_the_data_changes(batch_of_windows):
     prob, xs, ds = batch_of_windows
     batch.solve_windows(prob, xs, ds, max_iterations=8)
-    n = batch._solve_batch._cache_size()
+    n = batch.compilation_counts()["solve_windows"]
     xs2, ds2 = batch.perturbed_copies(batch.unstack(xs, 0), batch.unstack(ds, 0), 4, seed=7)
     batch.solve_windows(prob, xs2, ds2, max_iterations=8)
-    assert batch._solve_batch._cache_size() == n
+    assert batch.compilation_counts()["solve_windows"] == n
 
 
 def test_bad_batch_element_is_named(batch_of_windows):

@@ -11,6 +11,7 @@ same machine and software stack, not across them."""
 import copy
 import warnings
 
+import chex
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -31,10 +32,10 @@ def leaves(tree):
     return [np.asarray(a) for a in jax.tree_util.tree_leaves(tree)]
 
 
-def bitwise_equal(a, b):
-    la, lb = leaves(a), leaves(b)
-    return len(la) == len(lb) and all(u.dtype == v.dtype and np.array_equal(u, v, equal_nan=True)
-                                      for u, v in zip(la, lb))
+def assert_bitwise_equal(a, b):
+    """Same tree structure, and leaves of the same dtype and shape equal element by element
+    (NaN equal to NaN); a failure names the leaf."""
+    chex.assert_trees_all_equal(a, b, strict=True)
 
 
 def snapshot(tree):
@@ -60,7 +61,7 @@ def test_least_squares_is_bitwise_repeatable_in_one_process_and_leaves_inputs(me
     snap = snapshot((x0, x, y))
     a = least_squares(curve_residual, x0, args=(x, y), method=method)
     b = least_squares(curve_residual, x0, args=(x, y), method=method)
-    assert bitwise_equal(a, b)  # x, cost, status, iterations and the whole trace
+    assert_bitwise_equal(a, b)  # x, cost, status, iterations and the whole trace
     assert unchanged((x0, x, y), snap)
 
 
@@ -72,21 +73,24 @@ def test_preintegrate_is_bitwise_repeatable_in_one_process_and_leaves_inputs():
     snap = snapshot((t, acc, gyr, b_a, b_g))
     a = imu.preintegrate(t, acc, gyr, b_a, b_g, imu.ImuNoise.euroc())
     b = imu.preintegrate(t, acc, gyr, b_a, b_g, imu.ImuNoise.euroc())
-    assert bitwise_equal(a, b)
+    assert_bitwise_equal(a, b)
     assert unchanged((t, acc, gyr, b_a, b_g), snap)
     c = imu.repropagate(a, b_a + 0.01, b_g)
-    assert bitwise_equal(c, imu.repropagate(b, b_a + 0.01, b_g)) and bitwise_equal(a, b)
+    assert_bitwise_equal(c, imu.repropagate(b, b_a + 0.01, b_g))
+    assert_bitwise_equal(a, b)
 
 
 def test_simulation_and_jacobian_suite_repeat_for_a_seed_in_one_process():
     a = sim.simulate(duration=0.3, n_random_landmarks=10, seed=5)
     b = sim.simulate(duration=0.3, n_random_landmarks=10, seed=5)
     c = sim.simulate(duration=0.3, n_random_landmarks=10, seed=6)
-    assert bitwise_equal(a, b) and not bitwise_equal(a, c)
+    assert_bitwise_equal(a, b)
+    with pytest.raises(AssertionError, match="differ in leaves"):  # the arrays, not only the seed field
+        assert_bitwise_equal(leaves(a), leaves(c))
     for build in jacobian_suite.CASES.values():
         args_a = build(np.random.default_rng(7))[2]
         args_b = build(np.random.default_rng(7))[2]
-        assert bitwise_equal(list(args_a), list(args_b))
+        assert_bitwise_equal(list(args_a), list(args_b))
 
 
 def test_normalizing_entry_points_work_on_copies():
@@ -151,11 +155,11 @@ def test_estimator_and_window_solve_are_bitwise_repeatable_in_one_process(seq):
         assert np.array_equal(getattr(a.landmarks, name), getattr(b.landmarks, name)), name
     da, db = a.diagnostics, b.diagnostics
     assert da.status == db.status and da.iterations == db.iterations and da.costs == db.costs
-    assert bitwise_equal([o.pose for o in a.online], [o.pose for o in b.online])
+    assert_bitwise_equal([o.pose for o in a.online], [o.pose for o in b.online])
 
     x, d = a.state(), a.window_data()
     x_snap, d_snap = snapshot(x), snapshot(copy.deepcopy(d))
     r1 = solve_window(a.problem, x, d, max_iterations=CFG.max_iterations)
     r2 = solve_window(a.problem, x, d, max_iterations=CFG.max_iterations)
-    assert bitwise_equal(r1, r2)
+    assert_bitwise_equal(r1, r2)
     assert unchanged(x, x_snap) and unchanged(d, d_snap)

@@ -48,8 +48,8 @@ def test_rehost_transfers_the_depth_of_the_same_world_point():
     new = np.array([1, 2, 1, 2])
     lms.rehost(np.arange(4), 0, new, cams, CFG)
     for s in range(3):
-        X_w = pose.transform(T[0], np.append(uv[s], 1.0) / [0.2, 0.5, 1.0][s])
-        X_c = np.asarray(pose.transform(pose.inverse(T[new[s]]), X_w))
+        X_w = pose.act(T[0], np.append(uv[s], 1.0) / [0.2, 0.5, 1.0][s])
+        X_c = np.asarray(pose.act(pose.inverse(T[new[s]]), X_w))
         np.testing.assert_allclose(lms.inv_depth[s], 1.0 / X_c[2], rtol=1e-12)
     np.testing.assert_array_equal(lms.host[:3], new[:3])
     assert lms.track[3] == -1 and 3 not in lms.slot_of  # freed: its transferred depth is implausible

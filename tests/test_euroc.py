@@ -257,27 +257,58 @@ def test_other_sensor_yamls():
         body.imu_noise()
 
 
-def test_yaml_parser_agrees_with_pyyaml():
-    yaml = pytest.importorskip("yaml")
+def test_shipped_yaml_reads_as_plain_pyyaml():
+    """jaxvio's number rules and header handling change nothing in the shipped files."""
+    import yaml
+
     for p in SENSORS.glob("*.yaml"):
         text = p.read_text()
         ref = yaml.safe_load(text.split("\n", 1)[1] if text.startswith("%YAML") else text)
         assert euroc.parse_yaml(text, str(p)) == ref, p.name
 
 
+def test_yaml_numbers_are_decimals():
+    """Python's float repr (``1e-05``, as write_sequence writes) is a number; YAML 1.1's
+    octal, hex, sexagesimal and underscore forms are strings or decimals, never re-based."""
+    d = euroc.parse_yaml("a: 1e-05\nb: -.5\nc: 010\nd: 1_0\ne: 0x10\nf: 1:30\ng: '5'\nh: .inf\ni: 2001-01-01\n"
+                         "j: true\nk: ~\nl: !!float 3\nm: [1, 2.5E+3]\n")
+    assert d == dict(a=1e-05, b=-0.5, c=10, d="1_0", e="0x10", f="1:30", g="5", h=".inf", i="2001-01-01", j=True,
+                     k=None, l=3.0, m=[1, 2500.0])
+    assert [type(d[k]) for k in "acgl"] == [float, int, str, float]
+
+
+def test_opencv_matrix_tag_reads_as_a_mapping(tmp_path):
+    text = SENSORS.joinpath("cam0_sensor.yaml").read_text().replace("T_BS:\n", "T_BS: !!opencv-matrix\n  dt: d\n")
+    c = euroc.read_sensor_yaml(_write(tmp_path, text, "cam.yaml"))
+    np.testing.assert_array_equal(c.T_BS, euroc.read_sensor_yaml(SENSORS / "cam0_sensor.yaml").T_BS)
+
+
 @pytest.mark.parametrize(
-    "text, line",
+    "text, line, detail",
     [
-        ("%YAML:1.0\na: 1\nb [1, 2]\n", 3),
-        ("a: 1\nm:\n  x: 1\n y: 2\n", 4),
-        ("a: 1\nT_BS:\n  data: [1, 2,\n     3\n", 3),
-        ("a: 1\na: 2\n", 2),
-        ("a:\n  - 1\n", 2),
+        ("%YAML:1.0\na: 1\nb [1, 2]\n", 3, "could not find expected ':'"),
+        ("a: 1\nm:\n  x: 1\n y: 2\n", 4, "expected <block end>"),
+        ("a: 1\nT_BS:\n  data: [1, 2,\n     3\n", 4, "flow sequence, which starts on line 3"),
+        ("a: 1\na: 2\n", 2, "duplicate key 'a'"),
+        ("a: 1\n\tb: 2\n", 2, "'\\t'"),
+        ("a: 1\nb: x\x00y\n", 2, "U+0000 is not allowed"),
+        ("a: 1\nb: !!timestamp 2001-01-01\n", 2, "tag:yaml.org,2002:timestamp"),
+        ("a: 1\nb: !!int 1.5\n", 2, "'1.5' is not a valid int"),
+        ("# a list\n- 1\n- 2\n", 2, "expected 'key: value' entries, got a list"),
     ],
 )
-def test_yaml_errors_name_the_line(text, line):
-    with pytest.raises(ValueError, match=rf"f\.yaml:{line}:"):
+def test_yaml_errors_name_the_line(text, line, detail):
+    with pytest.raises(ValueError, match=rf"^f\.yaml:{line}: ") as e:
         euroc.parse_yaml(text, "f.yaml")
+    assert detail in str(e.value)
+
+
+def test_sensor_yaml_syntax_error_names_the_file_and_line(tmp_path):
+    text = SENSORS.joinpath("imu0_sensor.yaml").read_text().replace("rate_hz: 200", "rate_hz: [200")
+    p = _write(tmp_path, text, "imu.yaml")
+    with pytest.raises(ValueError, match=rf"^{re.escape(str(p))}:\d+: .*flow sequence, which starts on line "
+                                         rf"{text.splitlines().index('rate_hz: [200') + 1}\)"):
+        euroc.read_sensor_yaml(p)
 
 
 def test_yaml_bad_matrix(tmp_path):

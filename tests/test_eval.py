@@ -13,15 +13,21 @@ DEG = np.pi / 180.0
 
 
 # ----------------------------------------------------------------------- helpers
-def quat_of(R):
-    """[w, x, y, z] of a rotation matrix (via scipy, independent of jaxvio)."""
-    x, y, z, w = Rotation.from_matrix(R).as_quat()
-    return np.array([w, x, y, z])
+# scipy (independent of jaxvio) stores quaternions [x, y, z, w]; jaxvio [w, x, y, z].
+def to_scipy(q):
+    """scipy Rotation of quaternions ``[w, x, y, z]`` (..., 4)."""
+    q = np.asarray(q)
+    return Rotation.from_quat(np.concatenate([q[..., 1:], q[..., :1]], axis=-1))
+
+
+def wxyz(r):
+    """Quaternions ``[w, x, y, z]`` of a scipy Rotation."""
+    q = r.as_quat()
+    return np.concatenate([q[..., 3:], q[..., :3]], axis=-1)
 
 
 def mat_of(q):
-    q = np.asarray(q)
-    return Rotation.from_quat(np.concatenate([q[..., 1:], q[..., :1]], axis=-1)).as_matrix()
+    return to_scipy(q).as_matrix()
 
 
 def rot_z(a):
@@ -38,17 +44,14 @@ def random_trajectory(rng, n=60):
     p = np.stack([3.0 * np.cos(s), 2.0 * np.sin(2 * s), 0.7 * np.sin(3 * s) + 0.2 * s], axis=1)
     p += 0.05 * rng.normal(size=p.shape)
     rv = np.cumsum(0.1 * rng.normal(size=(n, 3)), axis=0)
-    q = Rotation.from_rotvec(rv).as_quat()  # x y z w
-    q = np.concatenate([q[:, 3:], q[:, :3]], axis=1)
-    return np.concatenate([p, q], axis=1)
+    return np.concatenate([p, wxyz(Rotation.from_rotvec(rv))], axis=1)
 
 
 def transform_poses(poses, R, t, s=1.0):
     """Reference implementation of x -> s R x + t, R_wb -> R R_wb using scipy."""
     out = poses.copy()
     out[:, :3] = s * poses[:, :3] @ R.T + t
-    Rs = R @ mat_of(poses[:, 3:])
-    out[:, 3:] = np.array([quat_of(M) for M in Rs])
+    out[:, 3:] = wxyz(Rotation.from_matrix(R) * to_scipy(poses[:, 3:]))
     return out
 
 
@@ -61,16 +64,8 @@ def square_path(side=2.0, per_side=10, z=1.0):
             pts.append(a + u * (b - a))
             yaws.append(k * np.pi / 2)
     p = np.column_stack([np.array(pts), np.full(len(pts), z)])
-    q = np.array([[np.cos(y / 2), 0.0, 0.0, np.sin(y / 2)] for y in yaws])
+    q = wxyz(Rotation.from_euler("z", np.array(yaws)[:, None]))
     return np.concatenate([p, q], axis=1)
-
-
-def compose_np(a, b):
-    return np.asarray(pose.compose(a, b))
-
-
-def inverse_np(a):
-    return np.asarray(pose.inverse(a))
 
 
 # ------------------------------------------------------------------ association
@@ -247,10 +242,10 @@ def test_apply_transform_matches_pose_compose(rng):
     sign = np.sign(np.sum(out[:, 3:] * expect[:, 3:], axis=1))[:, None]
     np.testing.assert_allclose(out[:, 3:] * sign, expect[:, 3:], atol=1e-12)
     # orientation: same rotation as jaxvio.pose.compose with T = [t, q(R)] (s = 1)
-    T = np.concatenate([t, np.asarray(so3.from_matrix(R))])
+    T = pose.make(t, so3.from_matrix(R))
     out1 = ev.apply_transform(poses, R, t)
     for k in range(poses.shape[0]):
-        ref = compose_np(T, poses[k])
+        ref = pose.compose(T, poses[k])
         np.testing.assert_allclose(out1[k, :3], ref[:3], atol=1e-12)
         d = min(np.abs(out1[k, 3:] - ref[3:]).max(), np.abs(out1[k, 3:] + ref[3:]).max())
         assert d < 1e-12
@@ -290,8 +285,7 @@ def test_ate_square_with_constant_offset():
 def test_ate_known_rotation_error():
     ref = square_path()
     est = ref.copy()
-    dq = np.array([np.cos(1.5 * DEG), np.sin(1.5 * DEG), 0.0, 0.0])  # 3° about body x
-    est[:, 3:] = np.array([np.asarray(so3.mul(q, dq)) for q in ref[:, 3:]])
+    est[:, 3:] = wxyz(to_scipy(ref[:, 3:]) * Rotation.from_rotvec([3.0 * DEG, 0.0, 0.0]))  # 3° about body x
     res = ev.ate(est, ref, align="none")
     np.testing.assert_allclose(res.rot_errors, 3.0, atol=1e-9)
     assert res.rot_rmse == pytest.approx(3.0, abs=1e-9)
@@ -329,21 +323,21 @@ def test_ate_n_align_uses_prefix(rng):
 def chain_from_relatives(start, rel):
     out = [start]
     for r in rel:
-        out.append(compose_np(out[-1], r))
+        out.append(pose.compose(out[-1], r))
     return np.array(out)
 
 
 def relatives(poses):
-    return [compose_np(inverse_np(poses[k]), poses[k + 1]) for k in range(len(poses) - 1)]
+    return list(pose.compose(pose.inverse(poses[:-1]), poses[1:]))  # T_k⁻¹ T_k+1, batched
 
 
 def test_rpe_single_one_degree_step():
     ref = square_path()
     rel = relatives(ref)
     k_bad = 13
-    bump = np.concatenate([np.zeros(3), np.asarray(so3.exp(np.array([0.0, 1.0 * DEG, 0.0])))])
+    bump = pose.make(np.zeros(3), so3.exp(np.array([0.0, 1.0 * DEG, 0.0])))
     rel_est = list(rel)
-    rel_est[k_bad] = compose_np(rel[k_bad], bump)
+    rel_est[k_bad] = pose.compose(rel[k_bad], bump)
     est = chain_from_relatives(ref[0], rel_est)
     res = ev.rpe(est, ref, delta=1)
     assert res.rot_max == pytest.approx(1.0, abs=1e-9)

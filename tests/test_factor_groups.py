@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from jaxvio import robust, sim
-from jaxvio.problem import FRAME_DIM, WindowProblem
+from jaxvio.problem import WindowProblem
+from jaxvio.state_layout import FRAME_DIM
 from jaxvio.solver import Status
 from jaxvio.solver import factor_group as fg
 from jaxvio.estimator import solve_window, window_tolerances

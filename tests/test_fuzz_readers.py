@@ -15,12 +15,9 @@ for every case:
 Anything else fails the test: another exception (a crash), a ``ValueError`` that does
 not name the file and line, a reader refusing text the reference accepts, a reader
 returning on text the reference refuses or returning other values, or a case running
-for more than 10 s (a hang, via ``SIGALRM``).  One exception: jaxvio's YAML parser
-knows a subset of YAML, so ``read_sensor_yaml`` may also refuse YAML that PyYAML
-accepts (a duplicate key, say), with an error naming a line of the file; those
-cases are counted apart.  Where PyYAML refuses, any line of the file is accepted in
-the message, since a YAML error has no single offending line (an unclosed list is
-reported where it opens).
+for more than 10 s (a hang, via ``SIGALRM``).  For YAML any line of the file is
+accepted in the message where the reference refuses, since a YAML error has no single
+offending line (an unclosed list is noticed where the file ends, and opened earlier).
 
 The ``@example`` cases are the bugs this fuzzing found in the readers, each with what
 the reader did before its fix; they run first, on every run.
@@ -28,8 +25,9 @@ the reader did before its fix; they run first, on every run.
 The references share no code with the package: lines come from Python's universal
 newlines (``io.TextIOWrapper``), CSV fields from the ``csv`` module (no quoting),
 numbers from numpy's ``np.float64`` on tokens of the characters ``0-9 + - . e E``,
-TUM seconds from ``decimal``, YAML structure from PyYAML's ``BaseLoader`` (all
-scalars as strings) with the scalar rules of jaxvio's documented subset applied here.
+TUM seconds from ``decimal``, YAML structure from PyYAML's ``BaseLoader`` (the
+reader uses PyYAML too: there the oracle checks the typing of scalars, duplicate keys,
+tags and the checks of the values, all written here from ``parse_yaml``'s docstring).
 
 What is valid, per field (the readers' docstrings say the same):
 
@@ -54,6 +52,7 @@ results equal to the reference; and asserts that both outcomes occurred often.
 from __future__ import annotations
 
 import collections
+import collections.abc
 import csv
 import decimal
 import io
@@ -104,11 +103,8 @@ def time_limit(seconds=10):
         signal.signal(signal.SIGALRM, old)
 
 
-def run_case(read, path, data: bytes, reference, compare, counts, line_pattern, may_refuse=False):
-    """Write ``data`` to ``path``, read it, judge the outcome against ``reference(data)``.
-
-    ``may_refuse``: the reader implements a subset of the reference's format (YAML) and
-    may refuse valid text too, with an error naming a line of the file."""
+def run_case(read, path, data: bytes, reference, compare, counts, line_pattern):
+    """Write ``data`` to ``path``, read it, judge the outcome against ``reference(data)``."""
     path.write_bytes(data)
     try:
         expected = reference(data)
@@ -124,12 +120,6 @@ def run_case(read, path, data: bytes, reference, compare, counts, line_pattern, 
         m = re.match(line_pattern, msg)
         assert m, f"the error does not start with the file and line: {msg!r}"
         line = int(m.group(1))
-        if ref_bad is None and may_refuse:
-            n_lines = len(re.split(rb"\r\n|\r|\n", data))  # universal newlines, as the readers count
-            assert 1 <= line <= n_lines, f"line {line} is not a line of the {n_lines}-line file: {msg!r}"
-            counts["error"] += 1
-            counts["error outside the subset"] += 1
-            return
         assert ref_bad is not None, f"the reader refused text the reference accepts: {msg!r}\n{data!r}"
         assert line in ref_bad, f"the error names line {line}, the reference finds {sorted(ref_bad)}: {msg!r}"
         counts["error"] += 1
@@ -145,9 +135,7 @@ def csv_pattern(path):
 
 def report(name, counts, min_error=N_EXAMPLES // 5, min_valid=N_EXAMPLES // 10):
     """Print the counts (a crash would have failed the test before this) and check both outcomes occurred."""
-    outside = counts.get("error outside the subset")
-    extra = f" ({outside} on YAML outside jaxvio's subset)" if outside else ""
-    print(f"\nfuzz {name}: {counts['tried']} cases, {counts['error']} clear errors{extra}, "
+    print(f"\nfuzz {name}: {counts['tried']} cases, {counts['error']} clear errors, "
           f"{counts['valid']} valid and equal to the reference, 0 crashes")
     assert counts["error"] + counts["valid"] == counts["tried"]
     assert counts["error"] >= min_error and counts["valid"] >= min_valid, dict(counts)
@@ -471,24 +459,56 @@ YAML_BASES = [(DATA / "sensors" / name).read_bytes() for name in ("cam0_sensor.y
 DECIMAL = re.compile(r"[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
 
 
-def resolve(v):
-    """jaxvio's scalar rules (its documented YAML subset) on PyYAML BaseLoader strings."""
-    if isinstance(v, list):
-        return [resolve(x) for x in v]
-    if isinstance(v, dict):
-        return {k: resolve(x) for k, x in v.items()}
-    low = v.lower()
-    if low in ("true", "yes", "on"):
-        return True
-    if low in ("false", "no", "off"):
-        return False
-    if low in ("null", "~", ""):
-        return None
-    if re.fullmatch("[+-]?[0-9]+", v):
-        return int(v)
-    if DECIMAL.fullmatch(v):
-        return float(v)
-    return v
+Y = "tag:yaml.org,2002:"
+
+
+def spellings(*words):
+    return {v for w in words for v in (w, w.capitalize(), w.upper())}
+
+
+NULL, TRUE, FALSE = spellings("null") | {"", "~"}, spellings("true", "yes", "on"), spellings("false", "no", "off")
+
+
+class RefLoader(yaml.BaseLoader):
+    """PyYAML's structure only: untagged plain scalars keep the tag ``untagged``, to be typed here."""
+
+    def resolve(self, kind, value, implicit):
+        return "untagged" if kind is yaml.ScalarNode and implicit[0] else super().resolve(kind, value, implicit)
+
+
+def plain_kind(v):
+    """The type of an untagged plain scalar (euroc.parse_yaml's docstring): null, bool, decimal int or float, str."""
+    return ("null" if v in NULL else "bool" if v in TRUE | FALSE else "int" if re.fullmatch("[+-]?[0-9]+", v)
+            else "float" if DECIMAL.fullmatch(v) else "str")
+
+
+def build(node, bad):
+    """The Python value of a composed node; ``bad`` for a duplicate key or a tag parse_yaml does not take."""
+    if isinstance(node, yaml.ScalarNode):
+        v = node.value
+        kind = plain_kind(v) if node.tag == "untagged" else node.tag[len(Y):] if node.tag.startswith(Y) else None
+        if kind not in ("null", "bool", "int", "float", "str"):
+            raise bad
+        if node.tag != "untagged" and kind != "str" and plain_kind(v) not in (kind, "int" if kind == "float" else kind):
+            raise bad  # an explicit !!int etc. on text that is not one
+        if kind == "null":
+            return None
+        if kind == "bool":
+            return v in TRUE
+        return int(v) if kind == "int" else float(v) if kind == "float" else v
+    if isinstance(node, yaml.SequenceNode):
+        if node.tag != Y + "seq":
+            raise bad
+        return [build(x, bad) for x in node.value]
+    if node.tag not in (Y + "map", Y + "opencv-matrix"):
+        raise bad
+    out = {}
+    for k, v in node.value:
+        key = build(k, bad)
+        if not isinstance(key, collections.abc.Hashable) or key in out:
+            raise bad
+        out[key] = build(v, bad)
+    return out
 
 
 def finite(v):
@@ -504,16 +524,16 @@ def finite(v):
 def ref_sensor(data):
     """The checked SensorConfig fields, from PyYAML; ``Bad(all lines)`` when PyYAML or a field check refuses."""
     lines = ref_lines(data)  # undecodable: Bad at the line of the byte
-    anywhere = Bad(set(range(1, len(lines) + 2)))
+    anywhere = Bad(set(range(1, max(len(lines), 1) + 1)))  # a line of the file
     opencv = lines and re.fullmatch(r"%YAML[: ]1\.[0-9]+ *", lines[0])  # OpenCV's first line, not YAML's syntax
     text = "\n".join(lines[1:] if opencv else lines)
     try:
-        d = yaml.load(text, Loader=yaml.BaseLoader)
+        node = yaml.compose(text, Loader=RefLoader)
     except yaml.YAMLError:
         raise anywhere from None
-    if not isinstance(d, dict):
+    if not isinstance(node, yaml.MappingNode):
         raise anywhere
-    d = resolve(d)
+    d = build(node, anywhere)
     out = {}
     T = d.get("T_BS")
     if "T_BS" in d:
@@ -571,7 +591,7 @@ def test_fuzz_read_sensor_yaml(fuzz_dir):
     @example(YAML_BASES[0], [("insert", 21, 0, "\t")])  # a line of one tab (blank for jaxvio): YAML refuses it
     def case(base, muts):
         run_case(euroc.read_sensor_yaml, path, corrupt(base, muts, b", "), ref_sensor, compare_sensor, counts,
-                 csv_pattern(path), may_refuse=True)
+                 csv_pattern(path))
 
     case()
     report("read_sensor_yaml", counts)

@@ -152,13 +152,13 @@ def test_batch_compiles_once_per_shape():
     t, acc, gyr, b_a, b_g = _batch_data(4, S=4, n=9)
     noise = NOISES["continuous"]
     imu.preintegrate_batch(t, acc, gyr, b_a, b_g, noise)
-    size = imu._preintegrate_batch_core._cache_size()
+    size = imu.compilation_counts()["preintegrate_batch"]
     for seed in (5, 6):
         imu.preintegrate_batch(*_batch_data(seed, S=4, n=9), noise)
     imu.preintegrate_batch(t, acc, gyr, b_a, b_g, imu.ImuNoise(1e-3, 1e-4, 1e-3, 1e-5))  # other noise values
-    assert imu._preintegrate_batch_core._cache_size() == size
+    assert imu.compilation_counts()["preintegrate_batch"] == size
     imu.preintegrate_batch(t[:, :8], acc[:, :8], gyr[:, :8], b_a, b_g, noise)  # another shape
-    assert imu._preintegrate_batch_core._cache_size() == size + 1
+    assert imu.compilation_counts()["preintegrate_batch"] == size + 1
 
 
 def test_batch_ignores_samples_past_counts():

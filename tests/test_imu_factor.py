@@ -7,6 +7,7 @@ import pytest
 
 import jaxvio  # noqa: F401
 from jaxvio import imu, pose, so3
+from jaxvio.factors import imu as imu_factor
 from jaxvio.check import check_jacobian
 from jaxvio.manifold import EUCLIDEAN, POSE
 
@@ -41,7 +42,8 @@ def _random_states(seed, near=False):
 @pytest.mark.parametrize("near", [False, True])
 def test_jacobians_match_jacfwd(seed, near):
     args = _random_states(seed, near) + (PRE,)
-    report = check_jacobian(imu.residual, imu.jacobians, args, manifolds=MANIFOLDS, wrt=(0, 1, 2, 3), names=NAMES)
+    report = check_jacobian(imu_factor.residual, imu_factor.jacobians, args, manifolds=MANIFOLDS, wrt=(0, 1, 2, 3),
+                            names=NAMES)
     report.assert_ok(rtol=1e-6)
     assert report.max_rel < 1e-12, report.table()  # measured ≤ 4e-16
 
@@ -51,7 +53,8 @@ def test_jacobians_with_first_order_preintegration_and_other_gravity():
     g = jnp.array([0.1, -0.2, 9.79])
     args = _random_states(7) + (pre, g)
     report = check_jacobian(
-        imu.residual, imu.jacobians, args, manifolds=MANIFOLDS + (EUCLIDEAN,), wrt=(0, 1, 2, 3), names=NAMES
+        imu_factor.residual, imu_factor.jacobians, args, manifolds=MANIFOLDS + (EUCLIDEAN,), wrt=(0, 1, 2, 3),
+        names=NAMES,
     )
     report.assert_ok(rtol=1e-6)
 
@@ -60,25 +63,26 @@ def test_residual_rq_invariant_to_quaternion_sign():
     pose_i, sb_i, pose_j, sb_j = _random_states(3, near=True)
     flipped = pose_j.at[3:].multiply(-1.0)
     np.testing.assert_allclose(
-        imu.residual(pose_i, sb_i, pose_j, sb_j, PRE), imu.residual(pose_i, sb_i, flipped, sb_j, PRE), atol=1e-14
+        imu_factor.residual(pose_i, sb_i, pose_j, sb_j, PRE), imu_factor.residual(pose_i, sb_i, flipped, sb_j, PRE),
+        atol=1e-14,
     )
-    J1 = imu.jacobians(pose_i, sb_i, pose_j, sb_j, PRE)
-    J2 = imu.jacobians(pose_i, sb_i, flipped, sb_j, PRE)
+    J1 = imu_factor.jacobians(pose_i, sb_i, pose_j, sb_j, PRE)
+    J2 = imu_factor.jacobians(pose_i, sb_i, flipped, sb_j, PRE)
     for a, b in zip(J1, J2):
         np.testing.assert_allclose(a, b, atol=1e-14)
 
 
 def test_sqrt_information_whitens():
-    L = np.asarray(imu.sqrt_information(PRE))
+    L = np.asarray(imu_factor.sqrt_information(PRE))
     P = np.asarray(PRE.covariance)
     np.testing.assert_allclose(L.T @ L @ P, np.eye(15), atol=1e-9)
     np.testing.assert_allclose(L, np.tril(L))  # lower triangular
     args = _random_states(1)
-    r = imu.residual(*args, PRE)
-    f = imu.whitened_residual(*args, PRE)
+    r = imu_factor.residual(*args, PRE)
+    f = imu_factor.whitened_residual(*args, PRE)
     np.testing.assert_allclose(f @ f, r @ np.linalg.solve(P, r), rtol=1e-9)
-    Jw = imu.whitened_jacobians(*args, PRE)
-    for Jwk, Jk in zip(Jw, imu.jacobians(*args, PRE)):
+    Jw = imu_factor.whitened_jacobians(*args, PRE)
+    for Jwk, Jk in zip(Jw, imu_factor.jacobians(*args, PRE)):
         np.testing.assert_allclose(Jwk, L @ Jk, rtol=1e-12, atol=1e-12)
 
 
@@ -86,7 +90,7 @@ def test_sqrt_information_is_finite_for_singular_covariance():
     # one step: δα = ½δt δβ exactly; zero bias noise: singular bias block
     pre = imu.preintegrate(T[:2], ACC[:2], GYR[:2], BA, BG, imu.ImuNoise(2e-3, 2e-4, 0.0, 0.0))
     assert np.linalg.matrix_rank(np.asarray(pre.covariance)) < 15
-    L = np.asarray(imu.sqrt_information(pre))
+    L = np.asarray(imu_factor.sqrt_information(pre))
     assert np.all(np.isfinite(L))
     # still whitens the non-degenerate directions: a residual in the range of Σ
     P = np.asarray(pre.covariance)
@@ -98,7 +102,7 @@ def test_sqrt_information_is_finite_for_singular_covariance():
 def test_factor_under_jit_and_vmap():
     states = [_random_states(s) for s in range(3)]
     stacked = [jnp.stack(x) for x in zip(*states)]
-    r = jax.jit(jax.vmap(imu.residual, in_axes=(0, 0, 0, 0, None)))(*stacked, PRE)
-    Js = jax.jit(jax.vmap(imu.jacobians, in_axes=(0, 0, 0, 0, None)))(*stacked, PRE)
-    np.testing.assert_allclose(r[2], imu.residual(*states[2], PRE), atol=1e-13)
+    r = jax.jit(jax.vmap(imu_factor.residual, in_axes=(0, 0, 0, 0, None)))(*stacked, PRE)
+    Js = jax.jit(jax.vmap(imu_factor.jacobians, in_axes=(0, 0, 0, 0, None)))(*stacked, PRE)
+    np.testing.assert_allclose(r[2], imu_factor.residual(*states[2], PRE), atol=1e-13)
     assert [J.shape for J in Js] == [(3, 15, 6), (3, 15, 9), (3, 15, 6), (3, 15, 9)]

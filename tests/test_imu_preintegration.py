@@ -7,6 +7,7 @@ import pytest
 
 import jaxvio  # noqa: F401
 from jaxvio import imu, so3
+from jaxvio.factors import imu as imu_factor
 
 T = np.linspace(0.0, 1.0, 201)  # 200 Hz, 1 s
 BA = np.array([0.08, -0.05, 0.12])
@@ -133,9 +134,9 @@ def test_segments_stack_for_vmap():
     stacked = jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *pres)
     pose = jnp.concatenate([jnp.zeros(3), so3.identity()])
     sb = jnp.concatenate([jnp.zeros(3), jnp.asarray(BA), jnp.asarray(BG)])
-    r = jax.vmap(lambda p: imu.residual(pose, sb, pose, sb, p))(stacked)
+    r = jax.vmap(lambda p: imu_factor.residual(pose, sb, pose, sb, p))(stacked)
     assert r.shape == (3, 15)
-    np.testing.assert_allclose(r[1], imu.residual(pose, sb, pose, sb, pres[1]), atol=1e-15)
+    np.testing.assert_allclose(r[1], imu_factor.residual(pose, sb, pose, sb, pres[1]), atol=1e-15)
 
 
 FIELDS = ("alpha", "beta", "q", "dt", "jacobian", "covariance", "max_gap")

@@ -17,6 +17,7 @@ import pytest
 
 import jaxvio  # noqa: F401  (float64)
 from jaxvio import imu, imu_eval, so3
+from jaxvio.factors import imu as imu_factor
 
 
 @pytest.fixture(scope="module")
@@ -88,7 +89,7 @@ def test_interpolated_end_samples():
     t = np.arange(5) * 0.005
     acc = np.arange(15, dtype=float).reshape(5, 3)
     gyr = -acc
-    ts, a, g, off = imu_eval._segment_samples(t, acc, gyr, 0.0025, 0.015, "interpolate", 1e-6)
+    ts, a, g, off = imu_eval.segment_samples(t, acc, gyr, 0.0025, 0.015, "interpolate", 1e-6)
     np.testing.assert_allclose(ts, [0.0025, 0.005, 0.010, 0.015])
     np.testing.assert_allclose(a[0], 0.5 * (acc[0] + acc[1]))
     np.testing.assert_allclose(a[1:], acc[1:4])
@@ -148,9 +149,9 @@ def test_chi2_matches_the_factor_whitening(data, ev):
         ka, kb = np.searchsorted(t_imu, [gt.t[a] - 1e-9, gt.t[b] - 1e-9])
         pre = imu.preintegrate(t_imu[ka : kb + 1], imu_data.acc[ka : kb + 1], imu_data.gyro[ka : kb + 1],
                                sbs[a, 3:6], sbs[a, 6:9], noise)
-        r = imu.residual(poses[a], sbs[a], poses[b], sbs[b], pre)
+        r = imu_factor.residual(poses[a], sbs[a], poses[b], sbs[b], pre)
         np.testing.assert_allclose(np.asarray(r), ev.residual[k], rtol=1e-9, atol=1e-15)
-        wr = imu.whitened_residual(poses[a], sbs[a], poses[b], sbs[b], pre)
+        wr = imu_factor.whitened_residual(poses[a], sbs[a], poses[b], sbs[b], pre)
         assert float(wr @ wr) == pytest.approx(ev.chi2[k], rel=1e-6)
 
 

@@ -14,6 +14,7 @@ import pytest
 
 import jaxvio  # noqa: F401
 from jaxvio import imu, so3
+from jaxvio.factors import imu as imu_factor
 
 K = np.pi / 10
 G = jnp.asarray(imu.G_W)
@@ -195,7 +196,7 @@ def test_factor_residual_zero_at_truth():
             pre = imu.preintegrate(t, acc, gyr, lin_ba, lin_bg, imu.ImuNoise.euroc())
             pose_i, sb_i = _states(t, p, v, q, 0, ba, bg)
             pose_j, sb_j = _states(t, p, v, q, -1, ba, bg)
-            r = np.asarray(imu.residual(pose_i, sb_i, pose_j, sb_j, pre))
+            r = np.asarray(imu_factor.residual(pose_i, sb_i, pose_j, sb_j, pre))
             # measured |r_p|, |r_q|, |r_v|: 200 Hz 2.9e-5, 1.5e-7, 7.5e-5 (discretisation);
             # 1 kHz 1.7e-6, 2.0e-8, 3.0e-6.  Off the bias the correction adds O(δb²):
             # ~2.5e-5 in r_v for δb_g = 2e-3 rad/s, so δb_g = 5e-4 here.
@@ -204,4 +205,4 @@ def test_factor_residual_zero_at_truth():
             np.testing.assert_array_equal(r[9:], 0.0)
             # predict() is the exact inverse of the residual
             pj, sbj = imu.predict(pose_i, sb_i, pre)
-            np.testing.assert_allclose(imu.residual(pose_i, sb_i, pj, sbj, pre), 0.0, atol=1e-12)
+            np.testing.assert_allclose(imu_factor.residual(pose_i, sb_i, pj, sbj, pre), 0.0, atol=1e-12)

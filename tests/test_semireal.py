@@ -244,7 +244,7 @@ def test_observations_reproject_from_the_ground_truth_poses(segment):
     T_wc = jax.vmap(pose.compose, in_axes=(0, None))(sr.body_poses, segment.T_bc)
     np.testing.assert_allclose(cams, np.asarray(T_wc), atol=1e-14)
     f = sr.features
-    Xc = np.asarray(jax.vmap(lambda T, X: pose.transform(pose.inverse(T), X))(cams[f.frame], f.points[f.point]))
+    Xc = np.asarray(jax.vmap(lambda T, X: pose.act(pose.inverse(T), X))(cams[f.frame], f.points[f.point]))
     np.testing.assert_allclose(f.uv, Xc[:, :2] / Xc[:, 2:3], rtol=0, atol=1e-12)
     np.testing.assert_array_equal(f.uv, f.uv_true)
     o = f.settings

@@ -8,6 +8,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
 import jaxvio  # noqa: F401  (enables x64)
 from jaxvio import pose, sim
@@ -29,39 +30,38 @@ def standard():
 
 
 # ---------------------------------------------------------------------------
-# numpy quaternion helpers (independent of jaxvio.so3)
+# quaternion helpers from scipy (independent of jaxvio.so3); scipy stores [x, y, z, w]
 # ---------------------------------------------------------------------------
 
 
+def to_scipy(q):
+    """scipy Rotation of a quaternion ``[w, x, y, z]`` (normalized by scipy)."""
+    q = np.asarray(q, dtype=np.float64)
+    return Rotation.from_quat(np.concatenate([q[..., 1:], q[..., :1]], axis=-1))
+
+
 def qmul(a, b):
-    w1, x1, y1, z1 = a
-    w2, x2, y2, z2 = b
-    return np.array(
-        [
-            w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
-            w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-            w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
-            w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
-        ]
-    )
+    """Hamilton product ``a ⊗ b`` of any two quaternions ``[w, x, y, z]``.
+
+    scipy composes rotations (unit quaternions) only; the product is bilinear, so
+    ``a ⊗ b = ‖a‖ ‖b‖ (â ⊗ b̂)`` with scipy's composition ``â * b̂`` (Hamilton, not
+    sign-normalized).
+    """
+    na, nb = np.linalg.norm(a), np.linalg.norm(b)
+    if na == 0.0 or nb == 0.0:
+        return np.zeros(4)
+    x, y, z, w = (to_scipy(a) * to_scipy(b)).as_quat()
+    return na * nb * np.array([w, x, y, z])
 
 
 def qmat(q):
-    w, x, y, z = q
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
+    """``R(q)`` of the normalized quaternion."""
+    return to_scipy(q).as_matrix()
 
 
 def rot_angle(Ra, Rb):
-    D = Ra.T @ Rb
-    c = (np.trace(D) - 1.0) / 2.0
-    s = 0.5 * np.linalg.norm([D[2, 1] - D[1, 2], D[0, 2] - D[2, 0], D[1, 0] - D[0, 1]])
-    return math.atan2(s, c)  # accurate for small angles too (acos is not)
+    """The angle of ``Raᵀ Rb``."""
+    return (Rotation.from_matrix(Ra).inv() * Rotation.from_matrix(Rb)).magnitude()
 
 
 # ---------------------------------------------------------------------------
@@ -360,7 +360,7 @@ def test_observations_reproject(standard):
     @jax.vmap
     def to_camera(T_wb, P_w):
         T_wc = pose.compose(T_wb, jnp.asarray(s.T_bc))
-        return pose.transform(pose.inverse(T_wc), P_w)
+        return pose.act(pose.inverse(T_wc), P_w)
 
     x = np.asarray(to_camera(jnp.asarray(s.body_poses[s.obs_frame[idx]]), jnp.asarray(s.landmarks[s.obs_landmark[idx]])))
     assert np.all(x[:, 2] > 0.1)
@@ -478,6 +478,7 @@ def test_bad_arguments(kwargs, message):
 
 def test_noise_model_and_preintegration_agree_with_ground_truth():
     from jaxvio import imu  # the package's own module: a broken import must fail, not skip
+    from jaxvio.factors import imu as imu_factor
     s = sim.simulate(duration=2.0, imu_noise=False, n_random_landmarks=0)
     noise = s.imu_noise_model()
     assert noise.gyro_noise_density == 0.015 and noise.acc_noise_density == 0.019
@@ -486,5 +487,5 @@ def test_noise_model_and_preintegration_agree_with_ground_truth():
     i, j = 3, 12
     t, acc, gyr = s.imu_segment(s.t_cam[i], s.t_cam[j])
     pre = imu.preintegrate(t, acc, gyr, s.cam_bias_acc[i], s.cam_bias_gyro[i], noise, sample_period=s.imu_dt)
-    r = np.asarray(imu.residual(s.body_poses[i], s.speed_bias(i), s.body_poses[j], s.speed_bias(j), pre, s.gravity))
+    r = np.asarray(imu_factor.residual(s.body_poses[i], s.speed_bias(i), s.body_poses[j], s.speed_bias(j), pre, s.gravity))
     assert np.abs(r).max() < 1e-4

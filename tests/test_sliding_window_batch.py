@@ -32,7 +32,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxvio import imu, pose, sim, vision
+from jaxvio import imu, pose, sim
+from jaxvio.factors import imu as imu_factor
+from jaxvio.factors import vision
 from jaxvio.estimator import SlidingWindowEstimator, WindowConfig
 
 FRAME = 15
@@ -44,7 +46,7 @@ def _observe(seq, poses, j):
     """Frame ``j``'s visible landmark ids and their exact normalized coordinates."""
     ids, _ = seq.frame(j, noisy=False)
     T_cw = pose.inverse(pose.compose(poses[j], seq.T_bc))
-    X = np.asarray(jax.vmap(pose.transform, (None, 0))(T_cw, np.asarray(seq.landmarks)[ids]))
+    X = np.asarray(jax.vmap(pose.act, (None, 0))(T_cw, np.asarray(seq.landmarks)[ids]))
     return ids, X[:, :2] / X[:, 2:], 1.0 / X[:, 2]
 
 
@@ -130,7 +132,7 @@ def _batch_information(run):
     add(np.arange(FRAME)[None], J0[None])  # the gauge prior of the first frame, linear
 
     def imu_r(d, pi, si, pj, sj, pre, L):
-        return L @ imu.residual(pose.plus(pi, d[:6]), si + d[6:15], pose.plus(pj, d[15:21]), sj + d[21:], pre, g)
+        return L @ imu_factor.residual(pose.plus(pi, d[:6]), si + d[6:15], pose.plus(pj, d[15:21]), sj + d[21:], pre, g)
 
     pairs = list(imu_f)
     a, b = np.array([j_of[t] for t, _ in pairs]), np.array([j_of[t] for _, t in pairs])

@@ -2,6 +2,7 @@
 frames makes the same decisions and estimates as the Python estimator's add_frame loop,
 compiles once, refuses bad frames at the boundary, and batches over runs."""
 
+import chex
 import jax
 import numpy as np
 import pytest
@@ -69,14 +70,19 @@ def test_preintegrate_masked_equals_preintegrate_and_compiles_once_for_every_cou
         out[: a.shape[0]] = a
         return out
 
-    f = jax.jit(lambda c: imu.preintegrate_masked(buf(t), buf(acc), buf(gyr), c, b_a, b_g, noise))
+    chex.clear_trace_counter()
+
+    @jax.jit
+    @chex.assert_max_traces(n=1)  # one trace, so one program, for every count
+    def f(c):
+        return imu.preintegrate_masked(buf(t), buf(acc), buf(gyr), c, b_a, b_g, noise)
+
     for count in (2, 9, 101):
         ref = imu.preintegrate(t[:count], acc[:count], gyr[:count], b_a, b_g, noise)
         got = f(np.int32(count))
         for name in ("alpha", "beta", "q", "dt", "jacobian", "covariance", "max_gap"):
             np.testing.assert_allclose(np.asarray(getattr(got, name)), np.asarray(getattr(ref, name)), rtol=1e-13,
                                        atol=1e-18, err_msg=f"{name}, count {count}")
-    assert f._cache_size() == 1
 
 
 def test_stack_frames_refuses_bad_frames_naming_them():

@@ -3,7 +3,8 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from jaxvio import pose, so3, vision
+from jaxvio import pose, so3
+from jaxvio.factors import vision
 from jaxvio.check import check_jacobian
 from jaxvio.manifold import EUCLIDEAN, POSE
 from conftest import random_quat
@@ -48,8 +49,8 @@ def test_zero_residual_at_truth(rng):
     np.testing.assert_allclose(vision.residual(pi, pj, tbc, lam[0], uvi, uv_j), 0.0, atol=1e-14)
     # and by the direct chain T_cj^-1 T_ci: landmark in world through both cameras
     T_wci, T_wcj = pose.compose(pi, tbc), pose.compose(pj, tbc)
-    X_w = pose.transform(T_wci, np.array([uvi[0], uvi[1], 1.0]) / lam[0])
-    X_cj = pose.transform(pose.inverse(T_wcj), X_w)
+    X_w = pose.act(T_wci, np.array([uvi[0], uvi[1], 1.0]) / lam[0])
+    X_cj = pose.act(pose.inverse(T_wcj), X_w)
     np.testing.assert_allclose(f_cj, X_cj, atol=1e-12)
 
 
@@ -91,7 +92,7 @@ def test_against_simulator_observations():
     assert len(common) > 20 and obs is not None
     T_wc0 = pose.compose(T0, T_bc)
     for l in common:
-        X_c0 = pose.transform(pose.inverse(T_wc0), np.asarray(seq.landmarks[l]))
+        X_c0 = pose.act(pose.inverse(T_wc0), np.asarray(seq.landmarks[l]))
         r = vision.residual(T0, T1, T_bc, 1.0 / X_c0[2], in0[l], in1[l])
         assert np.max(np.abs(np.asarray(r))) < 1e-9
 

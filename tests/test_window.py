@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from jaxvio import robust, sim
-from jaxvio.problem import FRAME_DIM, Prior, WindowProblem, with_prior_gram
+from jaxvio.problem import Prior, WindowProblem, with_prior_gram
+from jaxvio.state_layout import FRAME_DIM
 from jaxvio.solver import Status
 from jaxvio.marginalization import marginalize_frame, marginalize_oldest
 from jaxvio.estimator import SlidingWindowEstimator, WindowConfig, compilation_counts, solve_window, window_tolerances

@@ -35,10 +35,12 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxvio import imu, pose, robust, sim, so3, vision
+from jaxvio import pose, robust, sim, so3
 from jaxvio.estimator import SlidingWindowEstimator, WindowConfig, solve_window, window_tolerances
-from jaxvio.problem import FRAME_DIM, WindowProblem, WindowState, with_prior_gram
+from jaxvio.factors import imu, vision
+from jaxvio.problem import WindowProblem, WindowState, with_prior_gram
 from jaxvio.solver import Status
+from jaxvio.state_layout import FRAME_DIM
 from jaxvio.window_builder import window_from_sequence
 
 KERNEL = robust.Cauchy(1.0)

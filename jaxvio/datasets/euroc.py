@@ -12,10 +12,10 @@
   q wxyz) are accepted too; their velocity and biases are ``None``.
 * :func:`read_sensor_yaml` — ASL ``sensor.yaml`` (OpenCV-style YAML with a
   ``%YAML:1.0`` first line): ``T_BS`` (4×4, from its row-major ``data:`` list),
-  ``rate_hz``, the IMU noise model and the camera intrinsics.  A small parser for the
-  subset of YAML these files use is built in (PyYAML is not a dependency); text
-  outside the subset, or that YAML itself would refuse, raises ``ValueError`` with
-  the line.
+  ``rate_hz``, the IMU noise model and the camera intrinsics.  Read with PyYAML's
+  safe loader, numbers as decimals (:func:`parse_yaml`); text that is not YAML
+  raises ``ValueError`` with the line PyYAML points at, and a value of the wrong
+  type, shape or range one with the line of its key.
 * :func:`read_tum` / :func:`write_tum` — TUM RGB-D trajectories,
   ``timestamp tx ty tz qx qy qz qw`` (seconds; quaternion scalar *last*).
 
@@ -51,6 +51,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import yaml
 
 __all__ = [
     "DATA_DIR",
@@ -464,174 +465,131 @@ def write_tum(path: PathLike, timestamps, p, q, *, header: bool = True, digits: 
 
 
 # ---------------------------------------------------------------------------
-# A minimal YAML subset (OpenCV / ASL sensor.yaml files)
+# sensor.yaml: PyYAML with jaxvio's scalar rules
 # ---------------------------------------------------------------------------
 
-#: Characters YAML does not allow in a document (C0/C1 controls but tab, the
-#: Unicode line separators); they are refused with the line instead of being
-#: taken as part of a value or, as ``str.splitlines`` would, as line breaks.
-_YAML_BAD_CHAR = re.compile(r"[\x00-\x08\x0b\x0c\x0e-\x1f\x7f-\x9f\u2028\u2029\ufffe\uffff]")
-#: Characters that cannot start a plain (unquoted) key or value in YAML.
-_YAML_INDICATORS = set("-?:,[]{}#&*!|>'\"%@`")
-_YAML_DECIMAL = re.compile(r"[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
+_TAG = "tag:yaml.org,2002:"
+#: Numbers in sensor files are decimals.  PyYAML's YAML 1.1 rules would read
+#: ``1e-05`` (how Python writes a float, so how write_sequence writes one) and
+#: ``-.5`` as strings, ``010`` as octal 8 and ``1_0`` or ``1:30`` as integers.
+_YAML_INT = re.compile(r"[-+]?[0-9]+\Z")
+_YAML_FLOAT = re.compile(r"[-+]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][-+]?[0-9]+)?\Z")
+#: OpenCV's first line.  It is not YAML (``%YAML 1.0`` would need a ``---`` after it).
+_OPENCV_HEADER = re.compile(r"%YAML[: ]1\.[0-9]+ *")
 
 
-def _comment_start(line: str) -> int:
-    """Index of the '#' that starts the line's comment (``len(line)`` if none).
+class _SensorLoader(yaml.SafeLoader):
+    """PyYAML's safe loader, restricted.  Untagged plain scalars: null (``~``, ``null``,
+    empty) and booleans as in YAML 1.1, decimal integers and floats (:data:`_YAML_INT`,
+    :data:`_YAML_FLOAT`), anything else (and anything quoted) a string.  Timestamps,
+    merge keys, sets, binary and other types are refused; so is a key given twice.
+    OpenCV's ``!!opencv-matrix`` (rows, cols, dt, data) reads as a plain mapping."""
 
-    A '#' starts a comment at the line start or after whitespace, outside quotes.  A
-    quote opens a quoted scalar only where a scalar starts (after ': ', '[', ',' or at
-    the line start); elsewhere, as in YAML, it is an ordinary character.
-    """
-    quote = None
-    for i, ch in enumerate(line):
-        if quote:
-            if ch == quote:
-                quote = None
-        elif ch in "'\"" and line[:i].rstrip(" ")[-1:] in ("", ":", "[", ","):
-            quote = ch
-        elif ch == "#" and (i == 0 or line[i - 1] in " \t"):
-            return i
-    return len(line)
+    yaml_implicit_resolvers = {first: [(tag, rx) for tag, rx in resolvers if tag in (_TAG + "bool", _TAG + "null")]
+                               for first, resolvers in yaml.SafeLoader.yaml_implicit_resolvers.items()}
+    yaml_constructors = {}
 
+    def construct_typed_scalar(self, node):
+        """A null, bool, int or float.  With an explicit tag (``!!int 5``) the text
+        must be one that gets that type untagged (or an integer, for ``!!float``)."""
+        text = self.construct_scalar(node)
+        untagged = self.resolve(yaml.ScalarNode, text, (True, False))
+        if untagged != node.tag and (untagged, node.tag) != (_TAG + "int", _TAG + "float"):
+            raise yaml.constructor.ConstructorError(None, None, f"{text!r} is not a valid {node.tag[len(_TAG):]}",
+                                                    node.start_mark)
+        kind = node.tag[len(_TAG):]
+        if kind == "int":
+            return int(text)
+        if kind == "float":
+            return float(text)  # may overflow to inf; read_sensor_yaml refuses that
+        return None if kind == "null" else self.bool_values[text.lower()]
 
-def _strip_comment(line: str) -> str:
-    return line[: _comment_start(line)].rstrip(" \t")
-
-
-def _scalar(tok: str, path="<string>", lineno=0) -> Any:
-    s = tok.strip(" ")
-    if s[:1] in ("'", '"'):
-        q = s[0]
-        if len(s) < 2 or s[-1] != q or q in s[1:-1] or "\\" in s[1:-1]:
-            raise ValueError(f"{path}:{lineno}: malformed quoted string {s!r} (one quote at each end, "
-                             "no quotes or backslashes inside)")
-        return s[1:-1]
-    if s[:1] in _YAML_INDICATORS and not (s[:1] == "-" and s[1:2] not in ("", " ")):
-        raise ValueError(f"{path}:{lineno}: {s!r} starts with the YAML indicator {s[0]!r}; quote the value")
-    if ": " in s or s.endswith(":"):
-        raise ValueError(f"{path}:{lineno}: ':' inside the value {s!r}; quote the value")
-    low = s.lower()
-    if low in ("true", "yes", "on"):
-        return True
-    if low in ("false", "no", "off"):
-        return False
-    if low in ("null", "~", ""):
-        return None
-    if re.fullmatch(r"[+-]?[0-9]+", s):
-        return int(s)
-    if _YAML_DECIMAL.fullmatch(s):
-        return float(s)  # may overflow to inf; read_sensor_yaml refuses that
-    return s
+    def construct_mapping(self, node, deep=False):
+        mapping = super().construct_mapping(node, deep=deep)
+        if len(mapping) < len(node.value):
+            seen = set()
+            for key_node, _ in node.value:
+                key = self.construct_object(key_node, deep=deep)
+                if key in seen:
+                    raise yaml.constructor.ConstructorError("while constructing a mapping", node.start_mark,
+                                                            f"found duplicate key {key!r}", key_node.start_mark)
+                seen.add(key)
+        return mapping
 
 
-def _flow_list(text: str, path, lineno) -> list:
-    inner = text.strip(" ")
-    if not (inner.startswith("[") and inner.endswith("]")):
-        raise ValueError(f"{path}:{lineno}: malformed list {text.strip(' ')!r}")
-    inner = inner[1:-1].strip(" ")
-    if "[" in inner or "]" in inner:
-        raise ValueError(f"{path}:{lineno}: nested lists are not supported")
-    if not inner:
-        return []
-    items = inner.split(",")
-    if any(not x.strip(" ") for x in items):
-        raise ValueError(f"{path}:{lineno}: empty item in the list {text.strip(' ')!r}")
-    return [_scalar(x, path, lineno) for x in items]
+_SensorLoader.add_implicit_resolver(_TAG + "int", _YAML_INT, list("-+0123456789"))
+_SensorLoader.add_implicit_resolver(_TAG + "float", _YAML_FLOAT, list("-+.0123456789"))
+for _kind in ("null", "bool", "int", "float"):
+    _SensorLoader.add_constructor(_TAG + _kind, _SensorLoader.construct_typed_scalar)
+_SensorLoader.add_constructor(_TAG + "str", yaml.SafeLoader.construct_yaml_str)
+_SensorLoader.add_constructor(_TAG + "seq", yaml.SafeLoader.construct_yaml_seq)
+for _kind in ("map", "opencv-matrix"):
+    _SensorLoader.add_constructor(_TAG + _kind, yaml.SafeLoader.construct_yaml_map)
+_SensorLoader.add_constructor(None, yaml.SafeLoader.construct_undefined)
+
+
+def _line_at(text: str, index: int) -> int:
+    """The 1-based line (``\\n``, ``\\r\\n`` or ``\\r`` end one) of character ``index``,
+    at most the last line."""
+    return min(len(_LINE_BREAK.split(text[:index])), max(len(_split_lines(text)), 1))
+
+
+def _yaml_error(e: yaml.YAMLError, text: str, path: str) -> ValueError:
+    """PyYAML's error as ``<file>:<line>: <problem> (<context>, which starts on line <n>)``."""
+    if isinstance(e, yaml.reader.ReaderError):  # a character YAML does not allow
+        return ValueError(f"{path}:{_line_at(text, e.position)}: character U+{e.character:04X} is not allowed "
+                          "in YAML (control characters but tab and line breaks)")
+    mark = getattr(e, "problem_mark", None) or getattr(e, "context_mark", None)
+    if mark is None:
+        return ValueError(f"{path}: not valid YAML: {e}")
+    msg = f"{path}:{_line_at(text, mark.index)}: {e.problem or e.context}"
+    if e.problem and e.context and e.context_mark is not None:
+        msg += f" ({e.context}, which starts on line {_line_at(text, e.context_mark.index)})"
+    return ValueError(msg)
+
+
+def _load_yaml(text: str, path: str) -> tuple[dict, dict]:
+    """``(mapping, lines)`` of a YAML document (:class:`_SensorLoader`'s rules; an
+    OpenCV ``%YAML:1.0`` first line is skipped).  ``lines`` maps the path of each key
+    of the top level and of the mappings right under it (a tuple) to its 1-based line."""
+    first = _LINE_BREAK.split(text, 1)[0]
+    if _OPENCV_HEADER.fullmatch(first):
+        text = " " * len(first) + text[len(first):]  # blanked: PyYAML's marks keep their offsets
+    loader = None
+    try:
+        loader = _SensorLoader(text)
+        node = loader.get_single_node()
+        if node is None:
+            return {}, {}
+        if not isinstance(node, yaml.MappingNode):
+            got = "a list" if isinstance(node, yaml.SequenceNode) else f"the value {node.value!r}"
+            raise ValueError(f"{path}:{_line_at(text, node.start_mark.index)}: expected 'key: value' entries, "
+                             f"got {got}")
+        where = {}
+        for key, value in node.value:
+            if isinstance(key, yaml.ScalarNode):
+                where[(key.value,)] = _line_at(text, key.start_mark.index)
+                for sub, _ in value.value if isinstance(value, yaml.MappingNode) else ():
+                    if isinstance(sub, yaml.ScalarNode):
+                        where[(key.value, sub.value)] = _line_at(text, sub.start_mark.index)
+        return loader.construct_document(node), where
+    except yaml.YAMLError as e:
+        raise _yaml_error(e, text, path) from None
+    finally:
+        if loader is not None:
+            loader.dispose()
 
 
 def parse_yaml(text: str, path: str = "<string>") -> dict:
-    """Parse the YAML subset of ASL/OpenCV sensor files into a dict.
+    """Parse a YAML mapping such as an ASL/OpenCV sensor file into a dict, with PyYAML.
 
-    Supported: ``%`` directives and ``---`` (skipped), ``#`` comments, block
-    mappings nested by indentation (spaces), scalars (int, float, bool, null, plain or
-    quoted strings without escapes) and flow lists ``[a, b, ...]`` that may span
-    several lines.  Anything else raises ``ValueError`` naming the line (tabs
-    outside comments, control characters, YAML indicators that start a value).
+    Scalars: null, booleans, decimal integers and floats (``1e-05`` too), strings;
+    an OpenCV ``%YAML:1.0`` first line is skipped; a duplicate key, a tag other than
+    the standard ones and ``!!opencv-matrix``, or text that is not YAML raises
+    ``ValueError`` ``<path>:<line>: ...`` (the line PyYAML points at).  Empty text
+    gives ``{}``.
     """
-    return _parse_yaml(text, path)[0]
-
-
-def _parse_yaml(text: str, path: str) -> tuple[dict, dict]:
-    """``(mapping, lines)``: ``lines`` maps each key path (a tuple) to its 1-based line."""
-    root: dict = {}
-    where: dict[tuple, int] = {}
-    stack: list[tuple[int, dict, tuple]] = [(-1, root, ())]  # (indent of keys, mapping, key path)
-    pending: tuple[int, dict, str, tuple] | None = None  # key waiting for its nested mapping
-    lines = _split_lines(text)
-    for n, raw in enumerate(lines, start=1):
-        bad = _YAML_BAD_CHAR.search(raw)
-        if bad:
-            raise ValueError(f"{path}:{n}: control character {bad.group()!r} (column {bad.start() + 1}) "
-                             "is not allowed in YAML")
-        if "\t" in raw[: _comment_start(raw)]:
-            raise ValueError(f"{path}:{n}: tab character; YAML indents and separates with spaces")
-    i = 0
-    ended = False  # after '...'
-    while i < len(lines):
-        lineno = i + 1
-        raw = lines[i]
-        i += 1
-        if lineno == 1 and re.fullmatch(r"%YAML[: ]1\.[0-9]+ *", raw):  # OpenCV's '%YAML:1.0' first line
-            continue
-        if raw.startswith("%"):
-            raise ValueError(f"{path}:{lineno}: {raw.strip(' ')!r}: the only directive supported is "
-                             "'%YAML:1.0' on the first line")
-        if raw.rstrip(" ") in ("---", "..."):
-            if where or ended:  # one document: '---' before it, '...' after it
-                raise ValueError(f"{path}:{lineno}: {raw.strip(' ')!r} after the content; one YAML document "
-                                 "per file")
-            ended = raw.rstrip(" ") == "..."
-            continue
-        line = _strip_comment(raw)
-        if not line.strip(" "):
-            continue
-        if ended:
-            raise ValueError(f"{path}:{lineno}: content after the document end '...'")
-        indent = len(line) - len(line.lstrip(" "))
-        body = line.strip(" ")
-        if body.startswith("- ") or body == "-":
-            raise ValueError(f"{path}:{lineno}: block sequences are not supported")
-        m = re.fullmatch(r"([^: ][^:]*?) *:(?: +(.*))?", body)
-        if m is None or m.group(1)[0] in _YAML_INDICATORS:
-            raise ValueError(f"{path}:{lineno}: expected 'key: value', got {body!r}")
-        key, value = m.group(1).strip(" "), (m.group(2) or "").strip(" ")
-        if pending is not None:
-            p_indent, p_map, p_key, p_where = pending
-            pending = None
-            if indent > p_indent:
-                child: dict = {}
-                p_map[p_key] = child
-                stack.append((indent, child, p_where))
-            else:
-                p_map[p_key] = None
-        while stack and indent < stack[-1][0]:
-            stack.pop()
-        if not stack or indent != stack[-1][0]:
-            if stack and stack[-1][0] == -1 and len(stack) == 1:
-                stack[-1] = (indent, root, ())  # first key fixes the top-level indent
-            else:
-                raise ValueError(f"{path}:{lineno}: inconsistent indentation")
-        mapping, prefix = stack[-1][1], stack[-1][2]
-        if key in mapping:
-            raise ValueError(f"{path}:{lineno}: duplicate key {key!r}")
-        where[prefix + (key,)] = lineno
-        if value == "":
-            mapping[key] = None
-            pending = (indent, mapping, key, prefix + (key,))
-        elif value.startswith("["):
-            start = lineno
-            while value.count("[") > value.count("]"):
-                if i >= len(lines):
-                    raise ValueError(f"{path}:{start}: unterminated list for key {key!r}")
-                value += " " + _strip_comment(lines[i]).strip(" ")
-                i += 1
-            mapping[key] = _flow_list(value, path, start)
-        elif value.startswith("{"):
-            raise ValueError(f"{path}:{lineno}: flow mappings are not supported")
-        else:
-            mapping[key] = _scalar(value, path, lineno)
-    return root, where
+    return _load_yaml(text, path)[0]
 
 
 def _is_number(v) -> bool:
@@ -693,7 +651,7 @@ def read_sensor_yaml(path: PathLike) -> SensorConfig:
     """
     path = str(path)
     text = _read_text(path)
-    d, where = _parse_yaml(text, path)
+    d, where = _load_yaml(text, path)
     if not d:
         raise ValueError(f"{path}:{max(len(_split_lines(text)), 1)}: no 'key: value' entries up to the end of the "
                          "file; a sensor.yaml needs at least sensor_type or T_BS")

@@ -255,8 +255,7 @@ def _find_flat_groundtruth(folder: Path) -> Path:
 def _read_meta(path: Path) -> dict:
     if not path.is_file():
         return {}
-    with open(path, "r", encoding="utf-8") as f:
-        return euroc.parse_yaml(f.read(), str(path))
+    return euroc.parse_yaml(euroc._read_text(path), str(path))
 
 
 def _gravity(meta: dict, path: Path) -> np.ndarray:

@@ -34,8 +34,9 @@ from .. import marginalization as _marginalization
 from .. import observability as _observability
 from .. import pose as _pose
 from .. import validate as _validate
-from ..problem import FRAME_DIM, Prior, WindowData, WindowProblem, WindowState
+from ..problem import Prior, WindowData, WindowProblem, WindowState
 from ..solver import Status
+from ..state_layout import FRAME_DIM, SPEED_BIAS_DIM
 from ..triangulation import camera_from_body
 from . import diagnostics as _diag
 from . import health as _health
@@ -89,7 +90,7 @@ class SlidingWindowEstimator:
         self.problem = WindowProblem(kernel=config.kernel, jacobians=config.jacobians, robust_mode=config.robust_mode)
         F, M = config.frames, config.max_landmarks
         self.F, self.M, self.K = F, M, config.observations
-        self.poses, self.sbs, self.times = np.tile(_IDENTITY_POSE, (F, 1)), np.zeros((F, 9)), np.full(F, np.nan)
+        self.poses, self.sbs, self.times = np.tile(_IDENTITY_POSE, (F, 1)), np.zeros((F, SPEED_BIAS_DIM)), np.full(F, np.nan)
         self.n = 0  # filled frame slots
         self.landmarks, self.imu = Landmarks.empty(M, F), ImuIntervals.empty(F, noise)
         self.prior = Prior(np.zeros((FRAME_DIM * F,) * 2), np.zeros(FRAME_DIM * F), self.poses.copy(), self.sbs.copy())
@@ -227,7 +228,7 @@ class SlidingWindowEstimator:
 def _remove_slot(c: int, poses, sbs, times):
     """The frame arrays without slot ``c``: the slots above it move down one, the last is empty."""
     keep = np.arange(poses.shape[0]) != c
-    return (np.concatenate([poses[keep], _IDENTITY_POSE[None]]), np.concatenate([sbs[keep], np.zeros((1, 9))]),
+    return (np.concatenate([poses[keep], _IDENTITY_POSE[None]]), np.concatenate([sbs[keep], np.zeros((1, SPEED_BIAS_DIM))]),
             np.append(times[keep], np.nan))
 
 

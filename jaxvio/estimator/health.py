@@ -50,6 +50,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .. import so3
+from ..state_layout import POSE_Q, SB_BA, SB_BG, SB_BIASES
 
 IMU_CHI2 = 1  # an IMU factor's whitened χ² above HealthConfig.imu_chi2
 BIAS = 2  # a bias estimate beyond its prior and random walk (HealthConfig.bias_chi2)
@@ -133,7 +134,7 @@ class HealthState:
 
 def start(h: HealthConfig, t0, speed_bias0) -> HealthState:
     """The monitor at the start of a run at ``t0`` from ``speed_bias0 (9,)``."""
-    return HealthState(jnp.asarray(t0, jnp.float64), jnp.asarray(np.asarray(speed_bias0, np.float64)[3:9]),
+    return HealthState(jnp.asarray(t0, jnp.float64), jnp.asarray(np.asarray(speed_bias0, np.float64)[SB_BIASES]),
                        jnp.full(h.cost_history, jnp.nan), jnp.asarray(0, jnp.int32), jnp.asarray(0, jnp.int32),
                        jnp.asarray(jnp.nan, jnp.float64))
 
@@ -148,8 +149,8 @@ def bias_distance2(speed_bias, frame_mask, bias0, elapsed, prior_sigma, walk_den
     σ_w² T)`` for the accelerometer and the gyro bias (``prior_sigma``, ``walk_density``:
     pairs ``(acc, gyro)``; ``elapsed`` = T [s])."""
     out = []
-    for i, (sp, sw) in enumerate(zip(prior_sigma, walk_density)):
-        b = speed_bias[:, 3 + 3 * i: 6 + 3 * i] - bias0[3 * i: 3 * i + 3]
+    for i, (part, sp, sw) in enumerate(zip((SB_BA, SB_BG), prior_sigma, walk_density)):
+        b = speed_bias[:, part] - bias0[3 * i: 3 * i + 3]  # bias0 = [b_a, b_g]
         var = jnp.asarray(sp, jnp.float64) ** 2 + jnp.asarray(sw, jnp.float64) ** 2 * jnp.maximum(elapsed, 0.0)
         out.append(jnp.max(jnp.where(frame_mask, jnp.sum(b**2, axis=1), 0.0)) / var)
     return tuple(out)
@@ -170,7 +171,7 @@ def still_turn(poses, uv, seen, live, n, min_tracks: int):
     j = jnp.argmax(ok)  # the first qualifying slot
     flow = jnp.linalg.norm(jnp.take(uv, last, axis=1) - jnp.take(uv, j, axis=1), axis=-1)
     med = jnp.nanmedian(jnp.where(jnp.take(common, j, axis=1) & ok[j], flow, jnp.nan))
-    rot = jnp.linalg.norm(so3.minus(jnp.take(poses, last, axis=0)[3:], jnp.take(poses, j, axis=0)[3:]))
+    rot = jnp.linalg.norm(so3.minus(jnp.take(poses, last, axis=0)[POSE_Q], jnp.take(poses, j, axis=0)[POSE_Q]))
     return med, jnp.where(ok[j], counts[j], 0), rot
 
 

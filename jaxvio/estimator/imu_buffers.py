@@ -18,7 +18,7 @@ import jax
 import jax.numpy as jnp
 
 from .. import imu as _imu
-from ..problem import FRAME_DIM
+from ..state_layout import FRAME_DIM, SB_BA, SB_BG
 from .config import WindowConfig
 from .imu_intervals import ImuIntervals
 from .solve import sqrt_information
@@ -63,7 +63,7 @@ def put(b: ImuBuffers, k, t, acc, gyr, count) -> ImuBuffers:
 def integrate(b: ImuBuffers, k, speed_bias, noise, propagation: str):
     """Preintegrate interval ``k`` at the biases of ``speed_bias = [v, b_a, b_g]``; returns
     ``(buffers, preintegration)``."""
-    pre = _imu.preintegrate_masked(b.t[k], b.acc[k], b.gyr[k], b.count[k], speed_bias[3:6], speed_bias[6:9], noise,
+    pre = _imu.preintegrate_masked(b.t[k], b.acc[k], b.gyr[k], b.count[k], speed_bias[SB_BA], speed_bias[SB_BG], noise,
                                    propagation=propagation)
     return _set_row(b, k, pre, sqrt_information(pre.covariance), True), pre
 
@@ -79,8 +79,8 @@ def repropagate(b: ImuBuffers, speed_biases, n, cfg: WindowConfig, noise, propag
     frame's bias moved from its linearization point by more than the thresholds.  A loop
     over those intervals only (usually none), not a ``cond`` per interval: under ``vmap``
     a ``cond`` runs both branches."""
-    dba = jnp.max(jnp.abs(speed_biases[:-1, 3:6] - b.rows.b_a), axis=1)
-    dbg = jnp.max(jnp.abs(speed_biases[:-1, 6:9] - b.rows.b_g), axis=1)
+    dba = jnp.max(jnp.abs(speed_biases[:-1, SB_BA] - b.rows.b_a), axis=1)
+    dbg = jnp.max(jnp.abs(speed_biases[:-1, SB_BG] - b.rows.b_g), axis=1)
     k = jnp.arange(b.count.shape[0])
     redo = b.has & (k < n - 1) & ((dba > cfg.bias_repropagate_acc) | (dbg > cfg.bias_repropagate_gyro))
     order = jnp.nonzero(redo, size=k.shape[0], fill_value=0)[0]

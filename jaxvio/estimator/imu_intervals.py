@@ -14,7 +14,7 @@ import jax
 import numpy as np
 
 from .. import imu as _imu
-from ..problem import FRAME_DIM
+from ..state_layout import FRAME_DIM, SB_BA, SB_BG
 from .config import WindowConfig
 from .solve import sqrt_information
 
@@ -60,7 +60,7 @@ class ImuIntervals:
         """Preintegrate ``segment`` at the biases of ``speed_bias = [v, b_a, b_g]``
         (midpoint steps, seed eq. 34) as interval ``k``; returns the preintegration."""
         t, acc, gyr = segment
-        pre = _imu.preintegrate(t, acc, gyr, speed_bias[3:6], speed_bias[6:9], self.noise)
+        pre = _imu.preintegrate(t, acc, gyr, speed_bias[SB_BA], speed_bias[SB_BG], self.noise)
         self.segments[k] = segment
         self.pres[k] = _as_numpy(pre)
         self._set_row(k, self.pres[k], np.asarray(sqrt_information(pre.covariance)))
@@ -79,8 +79,8 @@ class ImuIntervals:
             pre = self.pres[k]
             if pre is None:
                 continue
-            dba = np.max(np.abs(speed_biases[k, 3:6] - pre.b_a))
-            dbg = np.max(np.abs(speed_biases[k, 6:9] - pre.b_g))
+            dba = np.max(np.abs(speed_biases[k, SB_BA] - pre.b_a))
+            dbg = np.max(np.abs(speed_biases[k, SB_BG] - pre.b_g))
             if dba > cfg.bias_repropagate_acc or dbg > cfg.bias_repropagate_gyro:
                 self.integrate(k, self.segments[k], speed_biases[k])
 

@@ -8,6 +8,7 @@ import numpy as np
 
 from .. import imu as _imu
 from .. import validate as _validate
+from ..state_layout import POSE_Q, POSE_SIZE, SPEED_BIAS_DIM
 
 
 def frame_input(t, imu_samples, landmark_ids, uv, t_prev: float):
@@ -55,9 +56,9 @@ def initial_state(t0, pose0, speed_bias0):
     the quaternion normalized (:func:`jaxvio.validate.unit_quaternions`)."""
     _validate.require_x64("initialize")
     t0 = float(_validate.as_float64_array(t0, "initialize: t0", ()))
-    pose0 = _validate.as_float64_array(pose0, "initialize: pose0", (7,))
-    sb0 = _validate.as_float64_array(speed_bias0, "initialize: speed_bias0", (9,))
-    pose0[3:] = _validate.unit_quaternions(pose0[3:], "initialize: pose0 quaternion", stacklevel=3)
+    pose0 = _validate.as_float64_array(pose0, "initialize: pose0", (POSE_SIZE,))
+    sb0 = _validate.as_float64_array(speed_bias0, "initialize: speed_bias0", (SPEED_BIAS_DIM,))
+    pose0[POSE_Q] = _validate.unit_quaternions(pose0[POSE_Q], "initialize: pose0 quaternion", stacklevel=3)
     return t0, pose0, sb0
 
 
@@ -68,7 +69,7 @@ def sensors(noise, T_bc, gravity):
     if not isinstance(noise, _imu.ImuNoise):
         raise ValueError(f"noise must be a jaxvio.imu.ImuNoise (continuous-time densities), got "
                          f"{type(noise).__name__}")
-    T_bc = _validate.as_float64_array(T_bc, "T_bc", (7,))
-    T_bc[3:] = _validate.unit_quaternions(T_bc[3:], "T_bc quaternion")
+    T_bc = _validate.as_float64_array(T_bc, "T_bc", (POSE_SIZE,))
+    T_bc[POSE_Q] = _validate.unit_quaternions(T_bc[POSE_Q], "T_bc quaternion")
     gravity = _validate.as_float64_array(_imu.G_W if gravity is None else gravity, "gravity", (3,))
     return noise, T_bc, gravity

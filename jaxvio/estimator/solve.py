@@ -15,6 +15,7 @@ import jax.numpy as jnp
 
 from .. import imu as _imu
 from .. import marginalization as _marginalization
+from ..factors import imu as _imu_factor
 from ..problem import WindowData, WindowProblem, WindowState, check_window, with_prior_gram
 from ..solver import Status, Tolerances
 from ..solver import lm as _lm
@@ -72,7 +73,7 @@ def visual_errors(problem: WindowProblem, x: WindowState, data: WindowData):
     return jnp.linalg.norm(r, axis=1) / data.vis_sqrt_info, act
 
 
-sqrt_information = jax.jit(_imu.sqrt_information)
+sqrt_information = jax.jit(_imu_factor.sqrt_information)
 
 
 def compilation_counts() -> dict[str, int]:

@@ -36,6 +36,7 @@ from .. import marginalization as _marginalization
 from .. import pose as _pose
 from ..problem import Prior, WindowData, WindowProblem, WindowState
 from ..solver import xla_options as _xla_options
+from ..state_layout import POSE_SIZE, SPEED_BIAS_DIM
 from ..triangulation import camera_from_body
 from . import health as _health
 from . import imu_buffers as _imu_buf
@@ -128,7 +129,7 @@ def initial(spec: StepSpec, noise: _imu.ImuNoise, T_bc, gravity, t0: float, pose
     c = spec.config
     F, M = c.frames, c.max_landmarks
     poses = np.tile(np.asarray(_pose.identity()), (F, 1))
-    sbs = np.zeros((F, 9))
+    sbs = np.zeros((F, SPEED_BIAS_DIM))
     poses[0], sbs[0] = pose0, speed_bias0
     times = np.full(F, np.nan)
     times[0] = t0
@@ -170,12 +171,12 @@ def _remove_slot(s: StepState, c: int, **kw) -> StepState:
     """``s`` without frame slot ``c``: the slots above it move down one, the last is empty."""
     keep = np.arange(s.poses.shape[0]) != c
     poses = jnp.concatenate([s.poses[keep], _pose.identity()[None]])
-    sbs = jnp.concatenate([s.sbs[keep], jnp.zeros((1, 9))])
+    sbs = jnp.concatenate([s.sbs[keep], jnp.zeros((1, SPEED_BIAS_DIM))])
     return dataclasses.replace(s, poses=poses, sbs=sbs, times=jnp.append(s.times[keep], jnp.nan), n=s.n - 1, **kw)
 
 
 def _no_slide(spec, params, s):
-    return s, (jnp.asarray(jnp.nan, jnp.float64), jnp.zeros(7), jnp.zeros(9), jnp.asarray(False))
+    return s, (jnp.asarray(jnp.nan, jnp.float64), jnp.zeros(POSE_SIZE), jnp.zeros(SPEED_BIAS_DIM), jnp.asarray(False))
 
 
 def _margin_old(spec, params, s):

@@ -2,7 +2,8 @@
 
 Variables: ``pose = [p_wb, q_wb]`` (7,) with tangent ``[δp, δθ]`` (``q ⊗ Exp(δθ)``),
 speed-bias ``sb = [v_w, b_a, b_g]`` (9,) with additive tangent.  With the deltas
-corrected to the biases of ``i`` (:func:`jaxvio.imu.correct`)::
+corrected to the biases of ``i`` (:func:`jaxvio.imu.correct`; gravity ``g``
+defaults to :data:`jaxvio.imu.G_W`)::
 
     r_p  = R_iᵀ (p_j − p_i − v_i Δt + ½ g Δt²) − α(b_i)
     r_q  = 2 s · vec(q(b_i)* ⊗ q_i* ⊗ q_j),   s = sign of the real part
@@ -34,23 +35,15 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 import jax.scipy.linalg  # noqa: F401
-import numpy as np
 
 from .. import so3
-
-#: Gravity in the world frame, z up (DESIGN.md); also ``jaxvio.imu.G_W``.
-G_W = np.array([0.0, 0.0, 9.81])
-
-
-def _imu():
-    # imported lazily: jaxvio.imu imports this module at its top
-    from .. import imu
-
-    return imu
+from ..imu import G_W, correct
+from ..state_layout import POSE_P, POSE_Q, SB_BA, SB_BG, SB_V
 
 
 def _split(pose_i, sb_i, pose_j, sb_j):
-    return (pose_i[:3], pose_i[3:7], sb_i[:3], sb_i[3:6], sb_i[6:9], pose_j[:3], pose_j[3:7], sb_j[:3], sb_j[3:6], sb_j[6:9])
+    return (pose_i[POSE_P], pose_i[POSE_Q], sb_i[SB_V], sb_i[SB_BA], sb_i[SB_BG],
+            pose_j[POSE_P], pose_j[POSE_Q], sb_j[SB_V], sb_j[SB_BA], sb_j[SB_BG])
 
 
 def _gravity(gravity):
@@ -62,7 +55,7 @@ def residual(pose_i, sb_i, pose_j, sb_j, pre, gravity=G_W):
     p_i, q_i, v_i, ba_i, bg_i, p_j, q_j, v_j, ba_j, bg_j = _split(pose_i, sb_i, pose_j, sb_j)
     g = _gravity(gravity)
     dt = pre.dt
-    alpha, beta, dq = _imu().correct(pre, ba_i, bg_i)
+    alpha, beta, dq = correct(pre, ba_i, bg_i)
     qi_inv = so3.conj(q_i)
     r_p = so3.rotate(qi_inv, p_j - p_i - v_i * dt + 0.5 * g * dt * dt) - alpha
     e = so3.mul(so3.conj(dq), so3.mul(qi_inv, q_j))
@@ -77,7 +70,7 @@ def jacobians(pose_i, sb_i, pose_j, sb_j, pre, gravity=G_W):
     p_i, q_i, v_i, ba_i, bg_i, p_j, q_j, v_j, ba_j, bg_j = _split(pose_i, sb_i, pose_j, sb_j)
     g = _gravity(gravity)
     dt = pre.dt
-    _, _, dq = _imu().correct(pre, ba_i, bg_i)
+    _, _, dq = correct(pre, ba_i, bg_i)
     Ri_t = so3.to_matrix(q_i).T
     x_p = p_j - p_i - v_i * dt + 0.5 * g * dt * dt
     x_v = v_j - v_i + g * dt
@@ -152,3 +145,6 @@ def whitened_jacobians(pose_i, sb_i, pose_j, sb_j, pre, gravity=G_W, sqrt_info=N
     """``L J`` for each block of :func:`jacobians`."""
     L = sqrt_information(pre) if sqrt_info is None else sqrt_info
     return tuple(L @ J for J in jacobians(pose_i, sb_i, pose_j, sb_j, pre, gravity))
+
+
+__all__ = ["residual", "jacobians", "sqrt_information", "whitened_residual", "whitened_jacobians"]

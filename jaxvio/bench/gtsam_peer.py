@@ -1,4 +1,8 @@
-"""The jaxvio window as a GTSAM factor graph (the peer of ``scripts/bench_window.py``).
+"""The GTSAM side of the benchmarks: the jaxvio window as a factor graph, GTSAM's IMU
+preintegration, and BAL bundle adjustment.  It imports ``gtsam``: the benchmarks import
+it through :func:`jaxvio.bench.common.gtsam_peer`, only when GTSAM is installed.
+
+The window (:func:`build_graph`, the peer of ``jaxvio bench window``).
 
 Variables per live keyframe slot ``k``: ``X(k)`` Pose3 (= T_wb), ``V(k)`` Vector3 (world
 velocity), ``B(k)`` imuBias.ConstantBias ``[b_a, b_g]``; per active landmark ``L(m)`` a
@@ -32,8 +36,15 @@ Factors:
 
 from __future__ import annotations
 
+import bz2
+import time
+from pathlib import Path
+
 import gtsam
+import jax.numpy as jnp
 import numpy as np
+
+from jaxvio import so3
 
 X = lambda k: gtsam.symbol("x", k)  # noqa: E731
 V = lambda k: gtsam.symbol("v", k)  # noqa: E731
@@ -56,7 +67,7 @@ def _quat_matrix(q):
 def imu_params(noise, gravity):
     """``PreintegrationCombinedParams`` from a ``jaxvio.imu.ImuNoise`` (continuous densities)."""
     if getattr(noise, "mode", "continuous") != "continuous":
-        raise ValueError("gtsam_window: only continuous-time ImuNoise densities are mapped")
+        raise ValueError("gtsam_peer.imu_params: only continuous-time ImuNoise densities are mapped")
     p = gtsam.PreintegrationCombinedParams(-np.asarray(gravity, np.float64))
     I3 = np.eye(3)
     p.setAccelerometerCovariance(float(noise.acc_noise_density) ** 2 * I3)
@@ -172,6 +183,8 @@ def build_graph(state, data, active, segments, noise, *, prior="gauge", host_fac
 
 
 def lm_params(max_iterations=10, zero_tolerances=False):
+    """``LevenbergMarquardtParams`` capped at ``max_iterations``; with ``zero_tolerances`` the
+    relative, absolute and total error tolerances are 0, so LM runs every iteration."""
     p = gtsam.LevenbergMarquardtParams()
     p.setMaxIterations(max_iterations)
     if zero_tolerances:
@@ -186,3 +199,149 @@ def optimize(graph, values, params):
     opt = gtsam.LevenbergMarquardtOptimizer(graph, values, params)
     result = opt.optimize()
     return result, opt.iterations(), opt.error()
+
+
+# --------------------------------------------------------------------------------------
+# IMU preintegration (the peer of ``jaxvio bench imu``)
+
+
+def preintegration_params(noise, g):
+    """``PreintegrationParams`` (gravity ``g`` along −z, no bias random walk) with the
+    continuous densities of a ``jaxvio.imu.ImuNoise``."""
+    p = gtsam.PreintegrationParams.MakeSharedU(g)
+    p.setAccelerometerCovariance(noise.acc_noise_density**2 * np.eye(3))
+    p.setGyroscopeCovariance(noise.gyro_noise_density**2 * np.eye(3))
+    p.setIntegrationCovariance(1e-8 * np.eye(3))
+    return p
+
+
+def combined_params(noise, g):
+    """``PreintegrationCombinedParams`` (gravity ``g`` along −z) with the densities and bias
+    random walks of a ``jaxvio.imu.ImuNoise``."""
+    p = gtsam.PreintegrationCombinedParams.MakeSharedU(g)
+    p.setAccelerometerCovariance(noise.acc_noise_density**2 * np.eye(3))
+    p.setGyroscopeCovariance(noise.gyro_noise_density**2 * np.eye(3))
+    p.setIntegrationCovariance(1e-8 * np.eye(3))
+    p.setBiasAccCovariance(noise.acc_random_walk**2 * np.eye(3))
+    p.setBiasOmegaCovariance(noise.gyro_random_walk**2 * np.eye(3))
+    return p
+
+
+def integrate(params, t, acc, gyr, average=False):
+    """``PreintegratedImuMeasurements`` of the samples at zero bias: one
+    ``integrateMeasurement`` per interval with the interval's start sample (GTSAM's
+    zero-order hold), or with ``average`` the interval's mean ``½(x_k + x_{k+1})``."""
+    pim = gtsam.PreintegratedImuMeasurements(params, gtsam.imuBias.ConstantBias())
+    dts = np.diff(t)
+    if average:
+        acc = 0.5 * (acc[:-1] + acc[1:])
+        gyr = 0.5 * (gyr[:-1] + gyr[1:])
+    for k in range(dts.shape[0]):
+        pim.integrateMeasurement(acc[k], gyr[k], float(dts[k]))
+    return pim
+
+
+def deltas(pim):
+    """``(α, β, q)`` of a GTSAM preintegration: ``deltaPij``, ``deltaVij`` and ``deltaRij``
+    as a quaternion ``[w, x, y, z]``."""
+    R = pim.deltaRij().matrix()
+    return np.asarray(pim.deltaPij()), np.asarray(pim.deltaVij()), np.asarray(so3.from_matrix(jnp.asarray(R)))
+
+
+def segments_loop(params, dts, acc, gyr):
+    """A function that integrates every segment: one ``PreintegratedCombinedMeasurements``
+    per segment, one ``integrateMeasurement`` per interval.  The measurements are split
+    into 3-vectors beforehand, so that timing the loop times GTSAM's calls, not NumPy
+    slicing."""
+    bias = gtsam.imuBias.ConstantBias()
+    acc_l = [[np.ascontiguousarray(a) for a in seg] for seg in acc]
+    gyr_l = [[np.ascontiguousarray(g) for g in seg] for seg in gyr]
+    dt_l = [[float(d) for d in seg] for seg in dts]
+
+    def loop():
+        pims = []
+        for a_s, g_s, d_s in zip(acc_l, gyr_l, dt_l):
+            pim = gtsam.PreintegratedCombinedMeasurements(params, bias)
+            for k in range(len(d_s)):
+                pim.integrateMeasurement(a_s[k], g_s[k], d_s[k])
+            pims.append(pim)
+        return pims
+
+    return loop
+
+
+# --------------------------------------------------------------------------------------
+# BAL bundle adjustment (the peer of ``jaxvio bench bal``)
+
+
+def _plain_text_path(path: Path, tmpdir: str) -> str:
+    """GTSAM reads plain text only: decompress a ``.bz2`` file into ``tmpdir``."""
+    if path.suffix != ".bz2":
+        return str(path)
+    out = Path(tmpdir) / path.stem
+    with bz2.open(path, "rb") as src, open(out, "wb") as dst:
+        dst.write(src.read())
+    return str(out)
+
+
+def bal_run(path: Path, max_iterations: int, repeats: int, params_kind: str, tmpdir: str) -> dict:
+    """GTSAM's LM on the BAL file ``path``: ``SfmData.FromBalFile``, one
+    ``GeneralSFMFactorCal3Bundler`` (unit noise) per observation, no priors,
+    ``LevenbergMarquardtParams.CeresDefaults()`` (``params_kind="ceres"``) or GTSAM's
+    defaults, capped at ``max_iterations``.  Returns the initial and final ``graph.error``,
+    GTSAM's iteration count, the median and all of ``repeats`` ``optimize()`` times (graph
+    building not timed), and the solution as BAL arrays (:func:`to_bal`)."""
+    from gtsam.symbol_shorthand import P
+
+    sfm = gtsam.SfmData.FromBalFile(_plain_text_path(path, tmpdir))
+    graph = gtsam.NonlinearFactorGraph()
+    noise = gtsam.noiseModel.Isotropic.Sigma(2, 1.0)
+    for j in range(sfm.numberTracks()):
+        track = sfm.track(j)
+        for m in range(track.numberMeasurements()):
+            i, uv = track.measurement(m)
+            graph.add(gtsam.GeneralSFMFactorCal3Bundler(uv, noise, i, P(j)))
+    initial = gtsam.Values()
+    for i in range(sfm.numberCameras()):
+        initial.insert(i, sfm.camera(i))
+    for j in range(sfm.numberTracks()):
+        initial.insert(P(j), sfm.track(j).point3())
+
+    def params():
+        p = (gtsam.LevenbergMarquardtParams.CeresDefaults() if params_kind == "ceres"
+             else gtsam.LevenbergMarquardtParams())
+        p.setMaxIterations(max_iterations)
+        return p
+
+    times, final, iters = [], None, None
+    for _ in range(repeats):
+        opt = gtsam.LevenbergMarquardtOptimizer(graph, initial, params())
+        t0 = time.perf_counter()
+        result = opt.optimize()
+        times.append(time.perf_counter() - t0)
+        final, iters = graph.error(result), opt.iterations()
+    cameras, points = to_bal(result, sfm.numberCameras(), sfm.numberTracks())
+    return dict(initial=graph.error(initial), final=final, iterations=iters, run_s=float(np.median(times)),
+                run_times=times, cameras=cameras, points=points)
+
+
+def to_bal(values, n_cameras: int, n_points: int):
+    """GTSAM ``PinholeCamera<Cal3Bundler>`` / ``Point3`` values → BAL ``(C, 9)``, ``(P, 3)``.
+
+    Inverts ``SfmData.FromBalFile``'s conversion: GTSAM's camera-to-world rotation is
+    ``wRc = R_balᵀ · diag(1, −1, −1)`` and its translation the camera centre
+    ``c = −R_balᵀ t_bal``, so ``R_bal = diag(1, −1, −1) · wRcᵀ``, ``t_bal = −R_bal c``.
+    """
+    from gtsam.symbol_shorthand import P
+
+    flip = np.diag([1.0, -1.0, -1.0])
+    cams = np.zeros((n_cameras, 9))
+    for i in range(n_cameras):
+        cam = values.atPinholeCameraCal3Bundler(i)
+        pose, K = cam.pose(), cam.calibration()
+        R = flip @ pose.rotation().matrix().T
+        cams[i, :3] = gtsam.Rot3.Logmap(gtsam.Rot3(R))
+        cams[i, 3:6] = -R @ np.asarray(pose.translation())
+        cams[i, 6:] = K.fx(), K.k1(), K.k2()
+    pts = np.array([values.atPoint3(P(j)) for j in range(n_points)])
+    return cams, pts
