@@ -75,7 +75,7 @@ BAL_FACTOR = Factor("bal_reprojection", _residual, (Var("cameras", "p", 0, CAMER
                     (0, 1), _jacobian)
 
 #: Ceres-like LM: ``D = μ diag(JᵀJ)``, ``μ₀ = τ = 1e-4``, Nielsen's update, accept if ``ρ > 0``.
-CERES_LM = Strategy("nielsen", scaled=True, threshold=0.0, default_tau=1e-4)
+CERES_LM = dataclasses.replace(_strategy("nielsen"), scaled=True, default_tau=1e-4)
 
 __all__ = ["BALState", "BALObservations", "BALProblem", "BALSolution", "CERES_LM", "bal_tolerances", "make_inputs",
            "check_bal", "initial_cost", "solve_bal"]

@@ -14,8 +14,9 @@ import numpy as np
 import pytest
 
 from jaxvio.solver import STRATEGIES, Status, least_squares
-from jaxvio.solver import dogleg as _dogleg
 from jaxvio.solver import lm as _lm
+from jaxvio.solver import loop
+from jaxvio.solver.dogleg import Dogleg
 from jaxvio.solver.common import Tolerances
 from jaxvio.solver.damping import get as strategy
 from jaxvio.solver.linear import DenseSystem, cholesky_solve
@@ -176,7 +177,8 @@ def test_dogleg_with_indefinite_hessian_steps_to_the_trust_radius():
     # the Gauss-Newton solve fails (H indefinite) and gᵀHg < 0 at x0: the step must be the
     # steepest-descent leg clipped to the radius, not a zero step reported as converged
     c = jnp.array([0.1, 1.0])  # g = (−0.1, −1): gᵀHg = 0.01 − 5 < 0
-    res = jax.jit(lambda x0, c: _dogleg.solve(IndefiniteProblem(), x0, c, tolerances(), max_iterations=200))(
+    res = jax.jit(lambda x0, c: loop.solve(IndefiniteProblem(), x0, c, tolerances(), descent=Dogleg(),
+                                         max_iterations=200))(
         jnp.zeros(2), c)
     t = res.trace.trimmed()
     assert t["accepted"][0] and t["step_norm"][0] == pytest.approx(1.0)  # radius0 = 1

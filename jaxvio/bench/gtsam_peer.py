@@ -205,23 +205,24 @@ def optimize(graph, values, params):
 # IMU preintegration (the peer of ``jaxvio bench imu``)
 
 
-def preintegration_params(noise, g):
-    """``PreintegrationParams`` (gravity ``g`` along −z, no bias random walk) with the
-    continuous densities of a ``jaxvio.imu.ImuNoise``."""
-    p = gtsam.PreintegrationParams.MakeSharedU(g)
+def _white_noise(p, noise):
+    """Set the accelerometer, gyroscope and integration covariances of GTSAM params ``p``."""
     p.setAccelerometerCovariance(noise.acc_noise_density**2 * np.eye(3))
     p.setGyroscopeCovariance(noise.gyro_noise_density**2 * np.eye(3))
     p.setIntegrationCovariance(1e-8 * np.eye(3))
     return p
 
 
+def preintegration_params(noise, g):
+    """``PreintegrationParams`` (gravity ``g`` along −z, no bias random walk) with the
+    continuous densities of a ``jaxvio.imu.ImuNoise``."""
+    return _white_noise(gtsam.PreintegrationParams.MakeSharedU(g), noise)
+
+
 def combined_params(noise, g):
     """``PreintegrationCombinedParams`` (gravity ``g`` along −z) with the densities and bias
     random walks of a ``jaxvio.imu.ImuNoise``."""
-    p = gtsam.PreintegrationCombinedParams.MakeSharedU(g)
-    p.setAccelerometerCovariance(noise.acc_noise_density**2 * np.eye(3))
-    p.setGyroscopeCovariance(noise.gyro_noise_density**2 * np.eye(3))
-    p.setIntegrationCovariance(1e-8 * np.eye(3))
+    p = _white_noise(gtsam.PreintegrationCombinedParams.MakeSharedU(g), noise)
     p.setBiasAccCovariance(noise.acc_random_walk**2 * np.eye(3))
     p.setBiasOmegaCovariance(noise.gyro_random_walk**2 * np.eye(3))
     return p

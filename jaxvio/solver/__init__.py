@@ -1,9 +1,10 @@
 """The nonlinear least-squares solvers of jaxvio (one implementation for every problem).
 
 * :func:`least_squares` — the user entry point (``scipy.optimize.least_squares`` style).
-* :mod:`.lm` (Levenberg-Marquardt), :mod:`.dogleg`, :mod:`.linesearch` (steepest
-  descent, Gauss-Newton, Newton) — the jitted loops.
-* :mod:`.damping` — LM damping strategies; :mod:`.linear` — normal-equation systems;
+* :mod:`.loop` — the one solver loop (typed state, accept / relinearize, stopping
+  tests, trace) and the descents it runs: :mod:`.lm` (Levenberg-Marquardt),
+  :mod:`.dogleg`, :mod:`.linesearch` (steepest descent, Gauss-Newton, Newton).
+* :mod:`.damping` — LM damping strategies as data (:class:`~.damping.Strategy`); :mod:`.linear` — normal-equation systems;
   :mod:`.problem` — residual blocks → linear system; :mod:`.result` — status and trace.
 * :mod:`.factor_group` — factor types and groups declared as data (:class:`Factor`,
   :class:`FactorGroup`, :class:`Var`); :mod:`.assembly` — the one engine that turns

@@ -18,9 +18,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import damping as _damping
-from . import dogleg as _dogleg
-from . import linesearch as _linesearch
-from . import lm as _lm
+from . import loop as _loop
+from .dogleg import Dogleg
+from .linesearch import LineSearch
+from .lm import LevenbergMarquardt
 from .. import validate as _validate
 from ..manifold import POSE, SO3
 from .common import Tolerances
@@ -42,13 +43,18 @@ def default_max_iterations(n: int) -> int:
     return min(ITERATIONS_PER_UNKNOWN * (n + 1), MAX_DEFAULT_ITERATIONS)
 
 
-def run(problem, x0, data, tol: Tolerances, *, method: str, strategy: str, max_iterations: int) -> Result:
-    """The un-jitted solver core: usable inside ``jit`` and ``vmap`` by other modules."""
+def descent(method: str, strategy="nielsen"):
+    """The descent of :mod:`.loop` for a method name (and LM damping strategy)."""
     if method == "lm":
-        return _lm.solve(problem, x0, data, tol, strategy=_damping.get(strategy), max_iterations=max_iterations)
+        return LevenbergMarquardt(_damping.get(strategy))
     if method == "dogleg":
-        return _dogleg.solve(problem, x0, data, tol, max_iterations=max_iterations)
-    return _linesearch.solve(problem, x0, data, tol, method=method, max_iterations=max_iterations)
+        return Dogleg()
+    return LineSearch(method)
+
+
+def run(problem, x0, data, tol: Tolerances, *, method: str, strategy="nielsen", max_iterations: int) -> Result:
+    """The un-jitted solver core: usable inside ``jit`` and ``vmap`` by other modules."""
+    return _loop.solve(problem, x0, data, tol, descent=descent(method, strategy), max_iterations=max_iterations)
 
 
 _run_jit = jax.jit(run, static_argnames=("problem", "method", "strategy", "max_iterations"))
@@ -87,7 +93,7 @@ def least_squares(
     *,
     args=(),
     method: str = "lm",
-    strategy: str = "nielsen",
+    strategy: "str | _damping.Strategy" = "nielsen",
     jac=None,
     manifolds=None,
     loss=None,
@@ -118,8 +124,8 @@ def least_squares(
       method: ``"lm"`` (default), ``"dogleg"``, ``"gauss_newton"`` (``"gn"``),
         ``"newton"``, ``"steepest_descent"`` (``"sd"``).
       strategy: LM damping update (``method="lm"`` only): ``"nielsen"`` (seed eq. 13),
-        ``"marquardt"`` (eq. 12), ``"gavin1"``, ``"gavin2"``, ``"gavin3"``; see
-        :mod:`jaxvio.solver.damping`.
+        ``"marquardt"`` (eq. 12), ``"gavin1"``, ``"gavin2"``, ``"gavin3"``, or a
+        :class:`jaxvio.solver.damping.Strategy` of your own; see :mod:`jaxvio.solver.damping`.
       jac: optional ``jac(x, *args)`` → Jacobian in the tangent space, shape
         ``(m, n)`` or ``(K, d, n)``; default ``jax.jacfwd`` through the retraction.
       manifolds: one :class:`jaxvio.manifold.Manifold` per leaf of ``x0`` (or one

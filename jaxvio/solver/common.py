@@ -1,4 +1,4 @@
-"""Options and the stopping tests shared by every solver loop (Madsen-Nielsen)."""
+"""Options and the stopping tests of the solver loop (Madsen-Nielsen)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 
-from .result import Result, Status
+from .result import Status
 
 
 @jax.tree_util.register_dataclass
@@ -34,6 +34,8 @@ class Tolerances:
 
 def all_finite(tree) -> jnp.ndarray:
     leaves = jax.tree_util.tree_leaves(tree)
+    if not leaves:
+        return jnp.asarray(True)
     return jnp.all(jnp.array([jnp.all(jnp.isfinite(l)) for l in leaves]))
 
 
@@ -82,9 +84,3 @@ def after_step_status(*, k, max_iterations, accepted, small_step, grad_inf, cost
     s = jnp.where(small_step, Status.CONVERGED_STEP, s)
     s = jnp.where(accepted & (grad_inf <= tol.gtol), Status.CONVERGED_GRADIENT, s)
     return s.astype(jnp.int32)
-
-
-def to_result(s: dict, initial_cost) -> Result:
-    """The loop state of any solver as a :class:`Result`."""
-    return Result(x=s["x"], cost=s["cost"], initial_cost=initial_cost, iterations=s["k"], accepted_steps=s["accepted"],
-                  linear_solves=s["solves"], grad_inf=s["g_inf"], status=s["status"], trace=s["trace"])

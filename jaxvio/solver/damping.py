@@ -1,4 +1,4 @@
-"""Damping-factor strategies for Levenberg-Marquardt, selectable by name.
+"""Damping-factor strategies for Levenberg-Marquardt, selectable by name or declared as data.
 
 Each strategy says how the damping term ``D`` of ``(H + D) δ = b`` is formed, which
 gain ratio accepts a step, where ``μ`` starts and how it is updated from the gain
@@ -36,6 +36,7 @@ the gavin strategies.
 from __future__ import annotations
 
 import dataclasses
+from typing import Callable
 
 import jax.numpy as jnp
 
@@ -43,12 +44,39 @@ GAVIN_EPS4 = 0.1
 LAMBDA_MIN, LAMBDA_MAX = 1e-7, 1e7
 
 
+def _nielsen(mu, nu, rho, accepted, alpha, dcost):
+    """Seed eq. 13 (Madsen-Nielsen); gavin3 uses it with Gavin's threshold."""
+    grow = jnp.maximum(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
+    mu_acc, mu_rej = mu * grow, mu * nu
+    return jnp.where(accepted, mu_acc, mu_rej), jnp.where(accepted, 2.0, 2.0 * nu)
+
+
+def _marquardt(mu, nu, rho, accepted, alpha, dcost):
+    """Seed eq. 12 (Marquardt 1963)."""
+    return jnp.where(rho < 0.25, 2.0 * mu, jnp.where(rho > 0.75, mu / 3.0, mu)), nu
+
+
+def _gavin1(mu, nu, rho, accepted, alpha, dcost):
+    """Gavin §4.1.1 type 1."""
+    return jnp.where(accepted, jnp.maximum(mu / 9.0, LAMBDA_MIN), jnp.minimum(mu * 11.0, LAMBDA_MAX)), nu
+
+
+def _gavin2(mu, nu, rho, accepted, alpha, dcost):
+    """Gavin type 2, after the quadratic line search ``α``."""
+    mu = jnp.where(accepted, jnp.maximum(mu / (1.0 + alpha), LAMBDA_MIN),
+                   jnp.maximum(mu + jnp.abs(dcost) / alpha, 2.0 * mu))
+    return mu, nu
+
+
 @dataclasses.dataclass(frozen=True)
 class Strategy:
+    """One damping strategy (a row of the table above)."""
+
     name: str
     scaled: bool  # D = μ diag(H) rather than μ I
     threshold: float  # accept when ρ > threshold
     default_tau: float
+    rule: Callable  # (μ, ν, ρ, accepted, α, ΔF) -> (μ, ν)
     quadratic_line_search: bool = False
 
     def damping(self, mu, diag):
@@ -63,38 +91,24 @@ class Strategy:
         return tau * jnp.max(diag)
 
     def update(self, mu, nu, rho, accepted, alpha=1.0, dcost=0.0):
-        """Return the next ``(μ, ν)``."""
-        n = self.name
-        if n in ("nielsen", "gavin3"):
-            grow = jnp.maximum(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
-            mu_acc, mu_rej = mu * grow, mu * nu
-            return jnp.where(accepted, mu_acc, mu_rej), jnp.where(accepted, 2.0, 2.0 * nu)
-        if n == "marquardt":
-            mu = jnp.where(rho < 0.25, 2.0 * mu, jnp.where(rho > 0.75, mu / 3.0, mu))
-            return mu, nu
-        if n == "gavin1":
-            mu = jnp.where(accepted, jnp.maximum(mu / 9.0, LAMBDA_MIN), jnp.minimum(mu * 11.0, LAMBDA_MAX))
-            return mu, nu
-        if n == "gavin2":
-            mu = jnp.where(
-                accepted,
-                jnp.maximum(mu / (1.0 + alpha), LAMBDA_MIN),
-                jnp.maximum(mu + jnp.abs(dcost) / alpha, 2.0 * mu),
-            )
-            return mu, nu
-        raise ValueError(n)
+        """Return the next ``(μ, ν)`` from the gain ratio ``ρ`` of the last step."""
+        return self.rule(mu, nu, rho, accepted, alpha, dcost)
 
 
 STRATEGIES = {
-    "nielsen": Strategy("nielsen", False, 0.0, 1e-3),
-    "marquardt": Strategy("marquardt", False, 0.0, 1e-3),
-    "gavin1": Strategy("gavin1", True, GAVIN_EPS4, 1e-2),
-    "gavin2": Strategy("gavin2", False, GAVIN_EPS4, 1e-2, quadratic_line_search=True),
-    "gavin3": Strategy("gavin3", False, GAVIN_EPS4, 1e-2),
+    "nielsen": Strategy("nielsen", False, 0.0, 1e-3, _nielsen),
+    "marquardt": Strategy("marquardt", False, 0.0, 1e-3, _marquardt),
+    "gavin1": Strategy("gavin1", True, GAVIN_EPS4, 1e-2, _gavin1),
+    "gavin2": Strategy("gavin2", False, GAVIN_EPS4, 1e-2, _gavin2, quadratic_line_search=True),
+    "gavin3": Strategy("gavin3", False, GAVIN_EPS4, 1e-2, _nielsen),
 }
 
 
-def get(name: str) -> Strategy:
+def get(name) -> Strategy:
+    """The strategy called ``name`` in :data:`STRATEGIES`; a :class:`Strategy` is returned as it is
+    (a user's own: ``Strategy("mine", scaled=False, threshold=0.0, default_tau=1e-3, rule=f)``)."""
+    if isinstance(name, Strategy):
+        return name
     try:
         return STRATEGIES[name]
     except KeyError:
