@@ -33,13 +33,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .problem import WindowData, WindowProblem, WindowState, check_window, with_prior_gram
+from .problem import WindowData, WindowProblem, WindowState, with_prior_gram
 from .solver import Tolerances
 from .solver import lm as _lm
 from .solver import xla_options as _xla_options
 from .solver.damping import get as _strategy
 from .estimator import window_tolerances
 from .state_layout import POSE_P
+from .window_check import check_window
 
 
 def stack(trees):
@@ -126,7 +127,7 @@ def solve_windows(problem: WindowProblem, xs: WindowState, ds: WindowData, max_i
 
     Same loop and options as :func:`jaxvio.estimator.solve_window`; returns a
     :class:`jaxvio.solver.Result` whose leaves carry the batch axis.  ``check``
-    validates every window (:func:`jaxvio.problem.check_window`) first.  Compiled once
+    validates every window (:func:`jaxvio.window_check.check_window`) first.  Compiled once
     per (problem, capacity, B, max_iterations): new data of the same shapes reuses it.
 
     ``mesh``: a ``jax.sharding.Mesh`` with axis ``axis``; the batch is split over its

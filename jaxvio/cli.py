@@ -8,7 +8,7 @@ import time
 
 
 def _progress(every_s: float = 5.0, file=None):
-    """The ``progress(n_done, n_total, estimator)`` callback of ``demo.run_frames`` and
+    """The ``progress(n_done, n_total, estimator)`` callback of ``runs.run_frames`` and
     ``semireal.run_sequence``.
 
     On a terminal, a tqdm bar on stderr (``file``): frames done / total, the rate,
@@ -61,7 +61,7 @@ def health_lines(health: dict, hint: str = "") -> list[str]:
 def _demo(args) -> int:
     from pathlib import Path
 
-    from . import demo
+    from . import runs
     from .estimator import WindowConfig
 
     if not args.duration > 0:
@@ -70,12 +70,12 @@ def _demo(args) -> int:
     cfg = WindowConfig() if args.iterations is None else WindowConfig(max_iterations=args.iterations)
     print(f"jaxvio demo: sliding-window VIO on the standard simulated sequence ({args.duration:g} s, "
           f"seed {args.seed}, default noise: 1 px, course IMU densities), window {cfg.window_size} + 1 keyframes")
-    r = demo.run_simulated(duration=args.duration, seed=args.seed, config=cfg, progress=_progress())
+    r = runs.run_simulated(duration=args.duration, seed=args.seed, config=cfg, progress=_progress())
     print()
-    demo.report(r)
+    runs.report(r)
     print("\n".join(health_lines(r["estimator"].diagnostics.health_summary())))
     out = Path(args.out)
-    path = demo.plot(r, out / "trajectory.png")
+    path = runs.plot(r, out / "trajectory.png")
     print(f"plot written to {path} (blue: ground truth, red: jaxvio VIO, green: IMU dead reckoning)")
     print(f"done in {time.perf_counter() - t0:.1f} s")
     return 0
@@ -114,7 +114,7 @@ def _run(args) -> int:
     import json
     from pathlib import Path
 
-    from . import demo, semireal
+    from . import runs, semireal
     from .datasets import euroc, sequence
     from .estimator import WindowConfig
 
@@ -137,7 +137,7 @@ def _run(args) -> int:
     r = semireal.run_sequence(seq, config=cfg, seed=args.seed, duration=args.duration, progress=_progress(),
                               start=args.start, init=args.init, **options)
     print()
-    demo.report(r)
+    runs.report(r)
     b = r["bias"]
     print(f"biases at the last frame (estimate vs ground truth, {b['source']}): "
           f"b_a {_vec(b['acc_est_final'])} vs {_vec(b['acc_gt_final'])} m/s^2, "
@@ -154,8 +154,8 @@ def _run(args) -> int:
                          outliers=args.outliers, sensors=args.sensors, command="jaxvio run", wall_s=wall)
     with open(out / "metrics.json", "w", encoding="utf-8") as f:
         json.dump(m, f, indent=1)
-    demo.write_frames(r, out / "frames.csv")
-    plot = demo.plot(r, out / "trajectory.png")
+    runs.write_frames(r, out / "frames.csv")
+    plot = runs.plot(r, out / "trajectory.png")
     print(f"written: {out / 'trajectory_tum.txt'} (TUM, evo-compatible; ground truth at the same stamps in "
           f"{out / 'groundtruth_tum.txt'}), {out / 'metrics.json'}, {out / 'frames.csv'} (per frame), {plot}")
     print(f"done in {time.perf_counter() - t0:.1f} s")

@@ -32,7 +32,7 @@ Pipeline (:func:`prepare`, :func:`run_sequence`), on a
 4. **Estimator.**  :class:`jaxvio.estimator.SlidingWindowEstimator` with the IMU noise of
    ``imu0/sensor.yaml``, initialized from the ground-truth state of the first frame;
    IMU-only dead reckoning from the same state; ATE (4-DoF and SE(3)) and RPE of the
-   online estimate against the interpolated ground truth (:func:`jaxvio.demo.run_frames`).
+   online estimate against the interpolated ground truth (:func:`jaxvio.runs.run_frames`).
 
 Landmark model (:func:`synthesize_features`).  The points fill "the room": the
 bounding box of the camera positions grown by ``margin`` on every side.  A fraction
@@ -93,7 +93,7 @@ from dataclasses import dataclass, field
 import jax
 import numpy as np
 
-from . import demo as _demo
+from . import runs as _runs
 from . import so3
 from .datasets.sequence import Features, Sequence
 from .imu_eval import segment_samples
@@ -412,7 +412,7 @@ def synthesize_features(cam_poses, intrinsics, resolution, *, seed=0, points=Non
 @dataclass(frozen=True)
 class SemiRealSequence:
     """A semi-real run's input, with the interface of :class:`jaxvio.sim.SimSequence`
-    that :func:`jaxvio.demo.run_frames` uses: ``t_cam`` (F,) [s since
+    that :func:`jaxvio.runs.run_frames` uses: ``t_cam`` (F,) [s since
     ``source.t0_ns``], ``cam_timestamps_ns`` (F,), ground truth at the frames
     (``body_poses`` (F, 7), ``cam_velocity``, ``cam_bias_acc``, ``cam_bias_gyro``
     (F, 3)), ``camera_poses`` (F, 7), the observations ``features`` (synthetic
@@ -585,7 +585,7 @@ def static_start(sr: SemiRealSequence, seconds: float = STATIC_SECONDS):
 def run_sequence(seq: Sequence, config: WindowConfig = WindowConfig(), seed: int = 0, duration: float | None = None,
                  progress=None, *, start: float | str = 0.0, init: str = "groundtruth", **options) -> dict:
     """Semi-real VIO on a loaded sequence (module docstring): returns the dict of
-    :func:`jaxvio.demo.run_frames` (so ``demo.report`` and ``demo.plot`` apply) plus
+    :func:`jaxvio.runs.run_frames` (so ``runs.report`` and ``runs.plot`` apply) plus
     ``description``, ``initialization``, ``features`` (summary), ``bias`` (online
     estimate vs ground-truth biases), ``frame_info`` and ``health`` (the estimator's health
     monitor, :func:`jaxvio.estimator.health.summarize`: ``ok`` false when a check fired).  A sequence with a
@@ -609,7 +609,7 @@ def run_sequence(seq: Sequence, config: WindowConfig = WindowConfig(), seed: int
             why = str(e).split("static initialization: ")[-1].split(";")[0]
             how = (f"ground-truth state of the first frame (init='auto': not at rest there, {why}; a dynamic "
                    "initialization is not built yet)")
-    result = _demo.run_frames(sr, list(range(sr.n_frames)), config, progress, initial=initial)
+    result = _runs.run_frames(sr, list(range(sr.n_frames)), config, progress, initial=initial)
     kind = "synthetic features" if sr.synthetic else f"features from {sr.features.path}"
     if sr.synthetic:
         fs = sr.features.summary()
@@ -663,7 +663,7 @@ def _jsonable(x):
 
 def metrics(result, **settings) -> dict:
     """The JSON-ready summary of a :func:`run_sequence` result: ATE / RPE of the
-    estimate and of dead reckoning, biases, features, timings (:func:`jaxvio.demo.timings`),
+    estimate and of dead reckoning, biases, features, timings (:func:`jaxvio.runs.timings`),
     the estimator's counters and health (``estimator.health``,
     :func:`jaxvio.estimator.health.summarize`) and ``settings`` (with the window
     configuration)."""
@@ -686,7 +686,7 @@ def metrics(result, **settings) -> dict:
         dead_reckoning=dict(ate_4dof=_ate_dict(result["dr_ate_4dof"]), ate_se3=_ate_dict(result["dr_ate_se3"]),
                             rpe=_rpe_dict(result["dr_rpe"])),
         bias=result["bias"],
-        timings_s=_demo.timings(result),
+        timings_s=_runs.timings(result),
         estimator=dict(non_keyframes_dropped=log.dropped, landmarks_removed_by_gate=log.landmarks_removed,
                        solve_status_counts={int(k): int(v) for k, v in enumerate(status) if v},
                        health=log.health_summary()),

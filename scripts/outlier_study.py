@@ -6,7 +6,7 @@
 The standard simulated sequence (``jaxvio.sim.simulate``, default noise) with a
 fraction of its visual observations replaced by points drawn uniformly over the
 image (``outlier_fraction``; the same seed, so the clean observations and the IMU are
-identical across fractions).  The estimator (``jaxvio.demo.run_frames``, default
+identical across fractions).  The estimator (``jaxvio.runs.run_frames``, default
 ``WindowConfig`` otherwise) runs with each kernel on the visual factors — Cauchy
 (c = 1, the default), Huber (c = 1), plain L2; c in whitened units, 1 = 1.5 px — and
 with the reprojection gate on (``max_reprojection`` = 3 px, the default: it screens
@@ -33,7 +33,7 @@ import dataclasses  # noqa: E402
 import numpy as np  # noqa: E402
 
 import jaxvio  # noqa: E402,F401
-from jaxvio import demo, robust, sim  # noqa: E402
+from jaxvio import robust, runs, sim# noqa: E402
 from jaxvio.estimator import WindowConfig  # noqa: E402
 
 KERNELS = {"cauchy": robust.Cauchy(1.0), "huber": robust.Huber(1.0), "l2": robust.L2()}
@@ -45,7 +45,7 @@ def run_one(seq, kernel: str, gate: str, base: WindowConfig = WindowConfig()) ->
     """One estimator run over every camera frame of ``seq``; returns the row's numbers."""
     cfg = dataclasses.replace(base, kernel=KERNELS[kernel], **GATES[gate])
     t0 = time.perf_counter()
-    r = demo.run_frames(seq, list(range(len(seq.t_cam))), cfg)
+    r = runs.run_frames(seq, list(range(len(seq.t_cam))), cfg)
     est = r["estimator"]
     summary = est.solve_summary()
     return dict(ate=r["ate_4dof"].rmse, ate_max=r["ate_4dof"].max, removed=est.diagnostics.landmarks_removed,

@@ -4,7 +4,7 @@
                                   [--outliers 0.3] [--chi2 5.99]
 
 ``jaxvio demo`` runs seed 0; this script runs the same pipeline
-(``jaxvio.demo.run_simulated`` with the default ``WindowConfig``) for each seed and
+(``jaxvio.runs.run_simulated`` with the default ``WindowConfig``) for each seed and
 prints one Markdown row per seed: ATE RMSE after 4-DoF and SE(3) alignment, RPE over
 1 s, IMU-only dead reckoning, the ratio, and the median window-solve time.  The
 estimate is the online one (each frame right after the solve that first included
@@ -31,7 +31,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # see notebooks/04: BLAS thr
 import numpy as np  # noqa: E402
 
 import jaxvio  # noqa: E402,F401
-from jaxvio import demo  # noqa: E402
+from jaxvio import runs# noqa: E402
 from jaxvio import sim  # noqa: E402
 from jaxvio.estimator import StepSpec, WindowConfig  # noqa: E402
 from jaxvio.estimator import scan  # noqa: E402
@@ -43,9 +43,9 @@ def _batched(seeds, duration, cfg, outliers):
     seqs = [sim.simulate(duration=duration, seed=s, outlier_fraction=outliers) for s in seeds]
     frames = list(range(len(seqs[0].t_cam)))
     spec = StepSpec.create(cfg, seqs[0].imu_noise_model())
-    _, outs = scan.run_batch(spec, *demo.scan_batch_inputs(seqs, frames, spec))
+    _, outs = scan.run_batch(spec, *runs.scan_batch_inputs(seqs, frames, spec))
     wall = (time.perf_counter() - t0) / len(seeds)
-    return [(demo.trajectory_metrics(q, frames, demo.online_estimate(q, frames, {"pose": outs["pose"][b]})), wall)
+    return [(runs.trajectory_metrics(q, frames, runs.online_estimate(q, frames, {"pose": outs["pose"][b]})), wall)
             for b, q in enumerate(seqs)]
 
 
@@ -69,7 +69,7 @@ def main():
     for seed in a.seeds:
         t0 = time.perf_counter()
         if batched is None:
-            r = demo.run_simulated(duration=a.duration, seed=seed, config=cfg, outlier_fraction=a.outliers)
+            r = runs.run_simulated(duration=a.duration, seed=seed, config=cfg, outlier_fraction=a.outliers)
             est = r["estimator"]
             solve, wall = f"{1e3 * np.median(est.diagnostics.solve_times[est.F:]):.1f}", time.perf_counter() - t0
         else:

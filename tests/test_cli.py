@@ -104,7 +104,7 @@ def test_bench_rejects_an_unknown_benchmark():
 
 
 def _table(out):
-    """The ATE/RPE rows of demo.report: name -> [ATE SE(3), ATE 4-DoF, ATE max, RPE trans, RPE rot]."""
+    """The ATE/RPE rows of runs.report (printed by `jaxvio demo`): name -> [ATE SE(3), ATE 4-DoF, ATE max, RPE trans, RPE rot]."""
     return {line.split("|")[1].strip(): [float(v) for v in line.split("|")[2:-1]]
             for line in out.splitlines() if line.startswith("| jaxvio VIO") or line.startswith("| IMU dead")}
 

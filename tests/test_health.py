@@ -19,7 +19,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 from scipy.stats import chi2
 
-from jaxvio import cli, demo, semireal
+from jaxvio import cli, runs, semireal
 from jaxvio.datasets import euroc
 from jaxvio.datasets import sequence as S
 from jaxvio.estimator import HealthConfig, SlidingWindowEstimator, StepSpec, WindowConfig
@@ -106,7 +106,7 @@ def test_the_compiled_step_flags_the_same_frames(asl_zero_bias):
     :func:`jaxvio.estimator.scan.health_summary` gives the same first flag."""
     sr = semireal.prepare(S.load_sequence(REST, groundtruth=ASL), duration=1.0)
     spec = StepSpec.create(WindowConfig(), sr.imu_noise_model())
-    params, state, frames = demo.scan_inputs(sr, list(range(sr.n_frames)), spec)
+    params, state, frames = runs.scan_inputs(sr, list(range(sr.n_frames)), spec)
     state, out = scan.run(spec, params, state, frames)
     np.testing.assert_array_equal(out["health"], asl_zero_bias["frames"]["health"].astype(int))
     h, ref = scan.health_summary(state, out), asl_zero_bias["metrics"]["estimator"]["health"]
@@ -118,7 +118,7 @@ def test_the_compiled_step_flags_the_same_frames(asl_zero_bias):
 @pytest.fixture(scope="module")
 def simulated():
     """1 s of the demo's standard simulated sequence (healthy; the window slides after 0.5 s)."""
-    return demo.run_simulated(duration=1.0, seed=0)
+    return runs.run_simulated(duration=1.0, seed=0)
 
 
 def test_no_flag_on_a_healthy_simulated_run(simulated):

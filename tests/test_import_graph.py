@@ -92,10 +92,11 @@ LAYERS = {
     "core": ("validate", "so3", "pose", "mat3", "manifold", "state_layout", "robust"),
     "solver": ("solver",),
     "models": ("factors", "imu", "triangulation"),
-    "vio": ("problem", "window_builder", "marginalization", "observability", "estimator", "batch",
+    "vio": ("problem", "window_check", "window_builder", "marginalization", "observability", "estimator", "batch",
             "initialization", "bal"),
     "data": ("datasets", "sim", "eval", "imu_eval", "check", "jacobian_suite", "curve_fit", "plotting"),
-    "apps": ("demo", "semireal", "bench", "cli", "__main__"),
+    "runs": ("runs", "semireal"),
+    "apps": ("bench", "cli", "__main__"),
 }
 
 

@@ -37,7 +37,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxvio import demo
+from jaxvio import runs
 from jaxvio import eval as _eval
 from jaxvio import imu as _imu
 from jaxvio import sim
@@ -75,7 +75,7 @@ def _the_same_run_through_the_scan(seq, est, warmup, label):
     grow over minutes)."""
     gt, t = np.asarray(seq.body_poses), seq.t_cam
     spec = StepSpec.create(CFG, seq.imu_noise_model())
-    params, state, frames = demo.scan_inputs(seq, list(range(len(t))), spec, observations=352,
+    params, state, frames = runs.scan_inputs(seq, list(range(len(t))), spec, observations=352,
                                              imu_samples=48)  # one shape (program) for both long runs
     marks, programs = [], []
 

@@ -11,7 +11,7 @@ import jax
 import numpy as np
 import pytest
 
-from jaxvio import demo, robust, sim
+from jaxvio import robust, runs, sim
 from jaxvio.estimator import WindowConfig
 
 CFG = WindowConfig(window_size=6, max_landmarks=60, max_iterations=8)
@@ -41,7 +41,7 @@ def test_outlier_fraction_replaces_that_share_and_nothing_else():
 
 def ate(seq, kernel, **cfg):
     cfg = dataclasses.replace(CFG, kernel=kernel, **cfg)
-    r = demo.run_frames(seq, list(range(len(seq.t_cam))), cfg)
+    r = runs.run_frames(seq, list(range(len(seq.t_cam))), cfg)
     assert np.all(np.isfinite(r["estimate"])) and r["estimator"].solve_summary()["failed"] == 0
     return r["ate_4dof"].rmse, r["estimator"]
 

@@ -5,7 +5,7 @@ import matplotlib.image
 import matplotlib.pyplot as plt
 import numpy as np
 
-from jaxvio import demo, plotting
+from jaxvio import plotting, runs
 
 
 def _pixels_of(img, hex_color):
@@ -46,5 +46,5 @@ def test_demo_trajectory_plot(tmp_path):
     t = np.linspace(0.0, 2 * np.pi, 100)
     R = np.column_stack([np.cos(t), np.sin(t), 0 * t])
     result = {"reference": R, "estimate": R + 0.01, "dead_reckoning": R * (1 + t[:, None] ** 3)}
-    path = demo.plot(result, tmp_path / "trajectory.png")
+    path = runs.plot(result, tmp_path / "trajectory.png")
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import jaxvio  # noqa: F401  (float64)
-from jaxvio import demo, pose, semireal, sim, so3
+from jaxvio import pose, runs, semireal, sim, so3
 from jaxvio.datasets import euroc
 from jaxvio.datasets import sequence as S
 
@@ -325,11 +325,11 @@ def test_room_points_keep_clear_of_the_path():
 
 @pytest.mark.slow
 def test_sim_folder_run_equals_the_demo(tmp_path):
-    """write_sequence -> load_sequence -> run_sequence reproduces demo.run_simulated: the
+    """write_sequence -> load_sequence -> run_sequence reproduces runs.run_simulated: the
     folder carries everything the estimator uses (samples, stamps to 1 ns, features, noise)."""
     S.write_sequence(tmp_path / "sim", sim.simulate(duration=0.5, seed=0))
     r = semireal.run_sequence(S.load_sequence(tmp_path / "sim"))
-    ref = demo.run_simulated(duration=0.5, seed=0)
+    ref = runs.run_simulated(duration=0.5, seed=0)
     assert not r["seq"].synthetic and len(r["frames"]) == len(ref["frames"]) == 16
     np.testing.assert_allclose(r["estimate"], ref["estimate"], atol=1e-6)
     # the reference is the 200 Hz ground truth interpolated to the 30 Hz frames (linear in position: error

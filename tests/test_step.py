@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import jaxvio  # noqa: F401
-from jaxvio import demo, imu, sim
+from jaxvio import imu, runs, sim
 from jaxvio.estimator import WindowConfig
 from jaxvio.estimator import scan as _scan
 from jaxvio.estimator import step as _step
@@ -47,9 +47,9 @@ def test_the_scan_makes_the_add_frame_loops_decisions_and_estimates_and_compiles
     40 (the last padded), one compiled program."""
     seq = sim.simulate(duration=3.0, seed=1)
     frames = list(range(len(seq.t_cam)))
-    est = demo.run_frames(seq, frames, WindowConfig())["estimator"]
+    est = runs.run_frames(seq, frames, WindowConfig())["estimator"]
     spec = _step.StepSpec.create(WindowConfig(), seq.imu_noise_model())
-    params, state, stacked = demo.scan_inputs(seq, frames, spec)
+    params, state, stacked = runs.scan_inputs(seq, frames, spec)
     before = _step.run_chunk._cache_size()
     state, out = _scan.run(spec, params, state, stacked, chunk=40)
     assert _step.run_chunk._cache_size() == before + 1
@@ -107,7 +107,7 @@ def test_stack_frames_refuses_bad_frames_naming_them():
     with pytest.raises(ValueError, match="interval_samples"):
         _step.StepSpec.create(WindowConfig(), seq.imu_noise_model(), interval_samples=1)
     spec = _step.StepSpec.create(WindowConfig(), seq.imu_noise_model(), interval_samples=8)
-    params, state, _ = demo.scan_inputs(seq, [0, 1], spec)
+    params, state, _ = runs.scan_inputs(seq, [0, 1], spec)
     with pytest.raises(ValueError, match="more than one interval's buffer"):  # before anything compiles
         _scan.run(spec, params, state, stacked)
     with pytest.raises(ValueError, match="chunk must be a positive integer"):
@@ -129,9 +129,9 @@ def test_a_batch_of_runs_makes_each_runs_decisions_with_gates_truncation_and_sho
                        max_imu_span=0.3)
     seqs = [sim.simulate(duration=2.0, seed=s, outlier_fraction=0.02) for s in (0, 1)]
     frames = list(range(len(seqs[0].t_cam)))
-    ests = [demo.run_frames(q, frames, cfg)["estimator"] for q in seqs]
+    ests = [runs.run_frames(q, frames, cfg)["estimator"] for q in seqs]
     spec = _step.StepSpec.create(cfg, seqs[0].imu_noise_model(), interval_samples=256)
-    params, states, stacked = demo.scan_batch_inputs(seqs, frames, spec)
+    params, states, stacked = runs.scan_batch_inputs(seqs, frames, spec)
     before = _step.run_chunk_batch._cache_size()
     states, outs = _scan.run_batch(spec, params, states, stacked, chunk=25)
     assert _step.run_chunk_batch._cache_size() == before + 1

@@ -3,7 +3,7 @@
     OPENBLAS_NUM_THREADS=1 jaxvio bench step [--duration 20] [--seeds 16] [--mc-duration 5]
 
 1. The demo's sequence (standard, seed 0) through the Python estimator
-   (``SlidingWindowEstimator.add_frame`` per frame, ``jaxvio.demo.run_frames``) and
+   (``SlidingWindowEstimator.add_frame`` per frame, ``jaxvio.runs.run_frames``) and
    through the compiled step (``lax.scan`` in chunks, ``jaxvio.estimator.scan.run``):
    compile time, wall time after compilation, the real-time factor (seconds of data per
    second of wall time), the share of frames with the same keyframe decision, and ATE.
@@ -22,7 +22,7 @@ import time
 import jax
 import numpy as np
 
-from jaxvio import demo, sim
+from jaxvio import runs, sim
 from jaxvio.estimator import StepSpec, WindowConfig
 from jaxvio.estimator import scan
 
@@ -49,14 +49,14 @@ def main(argv=None):
 
     seq = sim.simulate(duration=a.duration, seed=0)
     frames = list(range(len(seq.t_cam)))
-    ref = demo.run_frames(seq, frames, cfg)
-    tm = demo.timings(ref)
+    ref = runs.run_frames(seq, frames, cfg)
+    tm = runs.timings(ref)
     spec = StepSpec.create(cfg, seq.imu_noise_model())
-    inputs = demo.scan_inputs(seq, frames, spec)
+    inputs = runs.scan_inputs(seq, frames, spec)
     (_, out), first = _timed(scan.run, spec, *inputs, chunk=a.chunk)
     (_, out), warm = _timed(scan.run, spec, *inputs, chunk=a.chunk)
     span = float(seq.t_cam[-1] - seq.t_cam[0])
-    m = demo.trajectory_metrics(seq, frames, demo.online_estimate(seq, frames, out))
+    m = runs.trajectory_metrics(seq, frames, runs.online_estimate(seq, frames, out))
     same = float(np.mean(out["keyframe"] == ref["estimator"].diagnostics.per_frame()["keyframe"]))
     n = len(frames) - 1
     print(f"\n{a.duration:g} s standard sequence, {n} frames; the same {100 * same:.1f} % keyframe decisions\n")
@@ -71,16 +71,16 @@ def main(argv=None):
     B = a.seeds
     seqs = [sim.simulate(duration=a.mc_duration, seed=s) for s in range(B)]
     mc_frames = list(range(len(seqs[0].t_cam)))
-    batch = demo.scan_batch_inputs(seqs, mc_frames, spec)
-    runs = [demo.scan_inputs(q, mc_frames, spec, observations=batch[2].ids.shape[-1]) for q in seqs]
-    scan.run(spec, *runs[0], chunk=a.chunk)  # compile (all runs have the batch's shapes)
-    singles, one_by_one = _timed(lambda: [scan.run(spec, *r, chunk=a.chunk)[1] for r in runs])
+    batch = runs.scan_batch_inputs(seqs, mc_frames, spec)
+    singles_in = [runs.scan_inputs(q, mc_frames, spec, observations=batch[2].ids.shape[-1]) for q in seqs]
+    scan.run(spec, *singles_in[0], chunk=a.chunk)  # compile (all runs have the batch's shapes)
+    singles, one_by_one = _timed(lambda: [scan.run(spec, *r, chunk=a.chunk)[1] for r in singles_in])
     (_, outs), b_first = _timed(scan.run_batch, spec, *batch, chunk=a.chunk)
     (_, outs), b_warm = _timed(scan.run_batch, spec, *batch, chunk=a.chunk)
     same = sum(np.array_equal(outs["keyframe"][b], o["keyframe"]) and np.allclose(outs["pose"][b], o["pose"], atol=1e-6)
                for b, o in enumerate(singles))
     nf = B * (len(mc_frames) - 1)
-    ates = [demo.trajectory_metrics(q, mc_frames, demo.online_estimate(q, mc_frames, jax.tree_util.tree_map(
+    ates = [runs.trajectory_metrics(q, mc_frames, runs.online_estimate(q, mc_frames, jax.tree_util.tree_map(
         lambda x: x[b], outs)))["ate_4dof"].rmse for b, q in enumerate(seqs)]
     print(f"\nMonte Carlo: {B} seeds of {a.mc_duration:g} s ({nf} frames); ATE 4-DoF mean {np.mean(ates):.4f} m, "
           f"max {np.max(ates):.4f} m\n")

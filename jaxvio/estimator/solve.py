@@ -16,11 +16,12 @@ import jax.numpy as jnp
 from .. import imu as _imu
 from .. import marginalization as _marginalization
 from ..factors import imu as _imu_factor
-from ..problem import WindowData, WindowProblem, WindowState, check_window, with_prior_gram
+from ..problem import WindowData, WindowProblem, WindowState, with_prior_gram
 from ..solver import Status, Tolerances
 from ..solver import lm as _lm
 from ..solver import xla_options as _xla_options
 from ..solver.damping import get as _strategy
+from ..window_check import check_window
 from .config import WindowConfig
 
 
@@ -41,7 +42,7 @@ def compiled_solve(problem: WindowProblem, x: WindowState, data: WindowData, max
 def solve_window(problem: WindowProblem, x: WindowState, data: WindowData, max_iterations: int = 10,
                  tol: Tolerances | None = None, *, check: bool = True):
     """One LM solve of the window (the solver's loop, Nielsen damping), compiled once
-    per capacity.  ``check`` validates the window first (:func:`jaxvio.problem.check_window`);
+    per capacity.  ``check`` validates the window first (:func:`jaxvio.window_check.check_window`);
     a point that moves behind a camera during the solve gives a zero-weight, flagged
     residual, never NaN.  Returns the solver's :class:`jaxvio.solver.Result`."""
     if check:

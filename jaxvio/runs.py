@@ -1,9 +1,14 @@
-"""``jaxvio demo``: the sliding-window VIO on the built-in simulated sequence.
+"""Runs of the estimator over a sequence, and what they report.
 
-Runs :class:`jaxvio.estimator.SlidingWindowEstimator` over the course's standard
-sequence (``jaxvio.sim.simulate``, 20 s, default noise), IMU-only dead reckoning
-from the same start, and reports ATE / RPE against ground truth, the time per
-window solve after compilation, the compile time, and a plot.
+:func:`run_frames` drives :class:`jaxvio.estimator.SlidingWindowEstimator` over the
+frames of any sequence with ground truth (simulated, semi-real, EuRoC), with IMU-only
+dead reckoning from the same start (:func:`dead_reckoning`), ATE / RPE against ground
+truth (:func:`trajectory_metrics`), timings after compilation (:func:`timings`), a
+table (:func:`report`), a plot (:func:`plot`) and a per-frame CSV (:func:`write_frames`).
+:func:`run_simulated` is ``jaxvio demo``: the course's standard sequence
+(``jaxvio.sim.simulate``, 20 s, default noise).  :func:`scan_inputs` and
+:func:`scan_batch_inputs` pose the same runs for the compiled step
+(:mod:`jaxvio.estimator.scan`), :func:`online_estimate` reads its outputs back.
 """
 
 from __future__ import annotations
