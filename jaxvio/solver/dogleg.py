@@ -41,6 +41,7 @@ class Legs(NamedTuple):
 class Step(NamedTuple):
     h: jnp.ndarray
     small: jnp.ndarray  # ‖h‖ ≤ ε₂(‖x‖ + ε₂)
+    predicted: jnp.ndarray  # the model decrease L(0) − L(h) = bᵀh − ½ hᵀ H h
 
 
 def legs(system) -> Legs:
@@ -91,14 +92,11 @@ class Dogleg:
         small = step <= tol.xtol * (problem.norm(s.x) + tol.xtol)
         x_new = problem.retract(s.x, h)
         F_new = problem.cost(x_new, data) if evaluate else s.cost
-        return loop.Proposal(x_new=x_new, cost=F_new, step_norm=step, info=Step(h, small))
-
-    @staticmethod
-    def _predicted(s, h):
-        return jnp.dot(s.system.b, h) - 0.5 * jnp.dot(h, s.system.matvec(h))
+        pred = jnp.dot(s.system.b, h) - 0.5 * jnp.dot(h, s.system.matvec(h))
+        return loop.Proposal(x_new=x_new, cost=F_new, step_norm=step, info=Step(h, small, pred))
 
     def judge(self, problem, s, p, tol):
-        pred = self._predicted(s, p.info.h)
+        pred = p.info.predicted
         rho = jnp.where(jnp.isfinite(p.cost) & (pred > 0), (s.cost - p.cost) / pred, -jnp.inf)
         return rho, (rho > 0) & ~p.info.small
 
@@ -109,5 +107,5 @@ class Dogleg:
         finite = jnp.isfinite(p.cost)
         stuck = p.info.small | tiny_radius
         return loop.Verdict(state=radius, converged_step=stuck & finite, diverged=stuck & ~finite,
-                            predicted=jnp.where(finite, self._predicted(s, p.info.h), -1.0), failed=None,
+                            predicted=jnp.where(finite, p.info.predicted, -1.0), failed=None,
                             solves=accept.astype(jnp.int32), trace_mu=s.descent)

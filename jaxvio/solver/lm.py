@@ -45,6 +45,7 @@ class Step(NamedTuple):
     ok: jnp.ndarray  # the linear solve succeeded
     small: jnp.ndarray  # ‖δ‖ ≤ ε₂(‖x‖ + ε₂)
     alpha: jnp.ndarray  # Gavin's line-search factor (1 without it)
+    predicted: jnp.ndarray  # the model decrease L(0) − L(δ) = ½ δᵀ(D δ + b) (seed eq. 11)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -88,29 +89,24 @@ class LevenbergMarquardt:
             x_new = problem.retract(s.x, dx)
             step = jnp.linalg.norm(dx)
             F_new = problem.cost(x_new, data)
-        return loop.Proposal(x_new=x_new, cost=F_new, step_norm=step, info=Step(D, dx, ok, small, alpha))
-
-    @staticmethod
-    def _predicted(s, t: Step):
-        return 0.5 * jnp.dot(t.dx, t.D * t.dx + s.system.b)  # seed eq. 11
+        pred = 0.5 * jnp.dot(dx, D * dx + s.system.b)  # seed eq. 11
+        return loop.Proposal(x_new=x_new, cost=F_new, step_norm=step, info=Step(D, dx, ok, small, alpha, pred))
 
     def judge(self, problem, s, p, tol):
         t = p.info
-        pred = self._predicted(s, t)
         finite = t.ok & jnp.isfinite(p.cost)  # the trial point exists
-        rho = jnp.where(finite & (pred > 0), (s.cost - p.cost) / pred, -jnp.inf)
+        rho = jnp.where(finite & (t.predicted > 0), (s.cost - p.cost) / t.predicted, -jnp.inf)
         return rho, (rho > self.strategy.threshold) & ~(t.small & finite)
 
     def update(self, problem, s, p, rho, want, accept, x, tol) -> loop.Verdict:
         t, (mu, nu) = p.info, s.descent
-        pred = self._predicted(s, t)
         finite = t.ok & jnp.isfinite(p.cost)
         new_mu, new_nu = self.strategy.update(mu, nu, rho, accept, t.alpha, jnp.where(finite, p.cost - s.cost, 0.0))
         bad = ~finite | (want & ~accept)  # failed solve, NaN/Inf trial or new linearization
         new_mu = jnp.where(bad, jnp.maximum(new_mu, 2.0 * mu), new_mu)
         return loop.Verdict(state=Damping(new_mu, new_nu), converged_step=t.small & finite,
                             diverged=~jnp.isfinite(new_mu) | (new_mu > tol.mu_max),
-                            predicted=jnp.where(finite, pred, -1.0),  # a NaN trial says nothing about the model
+                            predicted=jnp.where(finite, t.predicted, -1.0),  # a NaN trial says nothing about the model
                             failed=None, solves=jnp.int32(1), trace_mu=mu)
 
 
