@@ -10,9 +10,8 @@ import jax
 
 jax.config.update("jax_enable_x64", True)
 
-from . import so3, pose, manifold, robust, check  # noqa: E402
-from . import solver  # noqa: E402
+from . import lie, solver  # noqa: E402
 
 __version__ = "0.1.0"
 
-__all__ = ["so3", "pose", "robust", "check", "solver", "__version__"]
+__all__ = ["lie", "solver", "__version__"]

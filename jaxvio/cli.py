@@ -48,7 +48,7 @@ def _progress(every_s: float = 5.0, file=None):
 
 def health_lines(health: dict, hint: str = "") -> list[str]:
     """What ``jaxvio run`` and ``jaxvio demo`` print about the estimator's health monitor
-    (:func:`jaxvio.estimator.health.summarize`): one line when no check fired, else a
+    (:func:`jaxvio.vio.estimator.health.summarize`): one line when no check fired, else a
     warning naming what fired first and when, the checks, and ``hint``."""
     if health["ok"]:
         return ["health: no check fired (IMU chi-square, biases, cost jumps, still image vs turning estimate)"]
@@ -61,8 +61,8 @@ def health_lines(health: dict, hint: str = "") -> list[str]:
 def _demo(args) -> int:
     from pathlib import Path
 
-    from . import runs
-    from .estimator import WindowConfig
+    from .runs import vio_run as runs
+    from .vio.estimator import WindowConfig
 
     if not args.duration > 0:
         raise ValueError(f"--duration must be positive, got {args.duration}")
@@ -114,9 +114,9 @@ def _run(args) -> int:
     import json
     from pathlib import Path
 
-    from . import runs, semireal
+    from .runs import vio_run as runs, semireal
     from .datasets import euroc, sequence
-    from .estimator import WindowConfig
+    from .vio.estimator import WindowConfig
 
     if args.duration is not None and not args.duration > 0:
         raise ValueError(f"--duration must be positive, got {args.duration}")
@@ -175,14 +175,14 @@ def _vec(v) -> str:
 
 
 def _fit(args) -> int:
-    from . import curve_fit
+    from .runs import curve_fit
 
     curve_fit.run(args.out, seed=args.seed)
     return 0
 
 
 def _check(args) -> int:
-    from . import jacobian_suite
+    from .evaluation import jacobian_suite
 
     ok = jacobian_suite.run(echo=print, seed=args.seed)
     return 0 if ok else 1

@@ -157,9 +157,9 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from . import so3
+from .lie import so3
 from . import validate as _validate
-from .state_layout import POSE_P, POSE_Q, R_BA, R_BG, R_P, R_Q, R_V, SB_BA, SB_BG, SB_V
+from .factors.state_layout import POSE_P, POSE_Q, R_BA, R_BG, R_P, R_Q, R_V, SB_BA, SB_BG, SB_V
 
 Array = jnp.ndarray
 
@@ -430,7 +430,7 @@ def _qmul(w1, v1, w2, v2):
 def _angle(phi):
     """``(θ², small, θ, sin θ/2, cos θ/2)`` of a rotation vector, each evaluated once.
 
-    ``small`` and the Taylor branches below are those of :mod:`jaxvio.so3`."""
+    ``small`` and the Taylor branches below are those of :mod:`jaxvio.lie.so3`."""
     theta_sq = _dot(phi, phi)
     small = theta_sq < so3._SMALL
     theta = jnp.sqrt(jnp.where(small, 1.0, theta_sq))
@@ -706,7 +706,7 @@ class Preintegrated:
     propagation: str = "correlated"
     sample_period: Optional[float] = None
 
-    # Jacobian blocks of seed eq. 77 (the error state is ordered as the IMU residual: jaxvio.state_layout)
+    # Jacobian blocks of seed eq. 77 (the error state is ordered as the IMU residual: jaxvio.factors.state_layout)
     @property
     def J_alpha_ba(self):
         return self.jacobian[..., R_P, R_BA]
@@ -1326,7 +1326,7 @@ def preintegrate_masked(t, acc, gyr, count, b_a, b_g, noise: ImuNoise, *, jacobi
                         propagation: Optional[str] = None, sample_period: Optional[float] = None) -> Preintegrated:
     """:func:`preintegrate` of the first ``count`` samples of fixed-capacity buffers
     ``t`` (S,), ``acc``, ``gyr`` (S, 3), for use inside ``jit`` (the estimator's compiled
-    step, :mod:`jaxvio.estimator.step`).  ``count`` (2 ≤ count ≤ S) may be traced: the
+    step, :mod:`jaxvio.vio.estimator.step`).  ``count`` (2 ≤ count ≤ S) may be traced: the
     recursion is a loop of ``count − 1`` steps, so a short segment in a long buffer costs
     its own steps only.  Values are not checked (the caller validates at its boundary).
     The result equals :func:`preintegrate` of ``t[:count]`` (without samples; ``count`` and

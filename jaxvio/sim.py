@@ -95,7 +95,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import pose, so3
+from .lie import pose, so3
 
 __all__ = [
     "K_STANDARD",

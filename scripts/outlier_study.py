@@ -6,7 +6,7 @@
 The standard simulated sequence (``jaxvio.sim.simulate``, default noise) with a
 fraction of its visual observations replaced by points drawn uniformly over the
 image (``outlier_fraction``; the same seed, so the clean observations and the IMU are
-identical across fractions).  The estimator (``jaxvio.runs.run_frames``, default
+identical across fractions).  The estimator (``jaxvio.runs.vio_run.run_frames``, default
 ``WindowConfig`` otherwise) runs with each kernel on the visual factors — Cauchy
 (c = 1, the default), Huber (c = 1), plain L2; c in whitened units, 1 = 1.5 px — and
 with the reprojection gate on (``max_reprojection`` = 3 px, the default: it screens
@@ -33,8 +33,10 @@ import dataclasses  # noqa: E402
 import numpy as np  # noqa: E402
 
 import jaxvio  # noqa: E402,F401
-from jaxvio import robust, runs, sim# noqa: E402
-from jaxvio.estimator import WindowConfig  # noqa: E402
+from jaxvio.solver import robust
+from jaxvio.runs import vio_run as runs
+from jaxvio import sim# noqa: E402
+from jaxvio.vio.estimator import WindowConfig  # noqa: E402
 
 KERNELS = {"cauchy": robust.Cauchy(1.0), "huber": robust.Huber(1.0), "l2": robust.L2()}
 CHI2_95 = 5.99  # 95 % quantile of chi-square with 2 degrees of freedom

@@ -1,9 +1,9 @@
-"""Semi-real VIO on EuRoC: real IMU + ground truth, synthetic features (``jaxvio.semireal``).
+"""Semi-real VIO on EuRoC: real IMU + ground truth, synthetic features (``jaxvio.runs.semireal``).
 
     python scripts/run_euroc.py [--data DIR] [--only V1_02_segment V1_01_easy] [--from-motion] [--tum]
                                 [--static] [--seed 0] [--iterations 10] [--ftol 1e-4]
 
-Runs :func:`jaxvio.semireal.run_sequence` (default ``WindowConfig``, IMU noise of the
+Runs :func:`jaxvio.runs.semireal.run_sequence` (default ``WindowConfig``, IMU noise of the
 shipped ``imu0_sensor.yaml``, 20 Hz frames on the ground-truth times, features
 synthesized from the ground-truth camera poses: 1 px, up to 150 tracks, mean track 20
 frames) on the full 40 s ``V1_02_segment`` and the whole ``V1_01_easy`` stream of the
@@ -40,9 +40,10 @@ import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
 import jaxvio  # noqa: E402,F401
-from jaxvio import semireal, so3  # noqa: E402
+from jaxvio.runs import semireal
+from jaxvio.lie import so3  # noqa: E402
 from jaxvio.datasets import sequence  # noqa: E402
-from jaxvio.estimator import WindowConfig  # noqa: E402
+from jaxvio.vio.estimator import WindowConfig  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 _log = jax.jit(jax.vmap(so3.log))

@@ -4,7 +4,7 @@
                                   [--outliers 0.3] [--chi2 5.99]
 
 ``jaxvio demo`` runs seed 0; this script runs the same pipeline
-(``jaxvio.runs.run_simulated`` with the default ``WindowConfig``) for each seed and
+(``jaxvio.runs.vio_run.run_simulated`` with the default ``WindowConfig``) for each seed and
 prints one Markdown row per seed: ATE RMSE after 4-DoF and SE(3) alignment, RPE over
 1 s, IMU-only dead reckoning, the ratio, and the median window-solve time.  The
 estimate is the online one (each frame right after the solve that first included
@@ -12,7 +12,7 @@ it), initialized from the first ground-truth state.
 
 ``--batch`` runs all seeds in one compiled call instead: the estimator as one step
 function, ``lax.scan`` over the frames and ``lax.map`` over the seeds
-(``jaxvio.estimator.scan.run_batch``); it makes the same decisions as the frame-by-frame
+(``jaxvio.vio.estimator.scan.run_batch``); it makes the same decisions as the frame-by-frame
 estimator.  ``--outliers F`` replaces a fraction ``F`` of the observations by gross
 outliers (``sim.simulate(outlier_fraction=F)``); ``--chi2 Q`` turns on the
 per-observation chi-square gate (``WindowConfig(outlier_chi2=Q)``; 5.99 is chi²(2)'s 95 %
@@ -31,10 +31,10 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # see notebooks/04: BLAS thr
 import numpy as np  # noqa: E402
 
 import jaxvio  # noqa: E402,F401
-from jaxvio import runs# noqa: E402
+from jaxvio.runs import vio_run as runs# noqa: E402
 from jaxvio import sim  # noqa: E402
-from jaxvio.estimator import StepSpec, WindowConfig  # noqa: E402
-from jaxvio.estimator import scan  # noqa: E402
+from jaxvio.vio.estimator import StepSpec, WindowConfig  # noqa: E402
+from jaxvio.vio.estimator import scan  # noqa: E402
 
 
 def _batched(seeds, duration, cfg, outliers):

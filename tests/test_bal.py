@@ -8,8 +8,10 @@ import numpy as np
 import pytest
 
 import jaxvio  # noqa: F401  (float64)
-from jaxvio import bal, robust, so3
-from jaxvio.check import check_jacobian
+from jaxvio.vio import bal
+from jaxvio.solver import robust
+from jaxvio.lie import so3
+from jaxvio.evaluation.jacobians import check_jacobian
 from jaxvio.datasets import bal as ds
 from jaxvio.factors import bal as factor
 from jaxvio.solver.schur import BlockSparseCross, DenseCross, SchurSystem, landmark_pairs, pair_layout
@@ -302,7 +304,7 @@ def test_schur_1x1_blocks_as_before(rng):
     np.testing.assert_allclose(dx, np.linalg.solve(H + np.diag(D), rhs), rtol=1e-9)
     S, r, cinv = system.reduced(jnp.asarray(D))
     np.testing.assert_allclose(cinv, 1.0 / (h_ll + 1e-2), rtol=1e-15)
-    from jaxvio import problem
+    from jaxvio.vio import problem
     assert not hasattr(problem, "SchurSystem")  # one import path: jaxvio.solver.schur
 
 

@@ -10,8 +10,9 @@ import jax
 import numpy as np
 import pytest
 
-from jaxvio import batch, sim
-from jaxvio.estimator import SlidingWindowEstimator, WindowConfig, solve_window
+from jaxvio.vio import batch
+from jaxvio import sim
+from jaxvio.vio.estimator import SlidingWindowEstimator, WindowConfig, solve_window
 
 ROOT = Path(__file__).resolve().parent.parent
 CFG = WindowConfig(window_size=6, max_landmarks=60, max_iterations=8)

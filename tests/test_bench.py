@@ -57,7 +57,7 @@ def test_every_bench_module_imports_without_scripts_and_without_peers(tmp_path):
 
 
 def test_window_peer_missing_prints_one_line_and_returns(tmp_path):
-    code = ("from jaxvio.bench import window\nfrom jaxvio.problem import WindowProblem\n"
+    code = ("from jaxvio.bench import window\nfrom jaxvio.vio.problem import WindowProblem\n"
             "x, d, seq = window.bench_window()\n"
             "window.gtsam_rows(x, d, seq, WindowProblem(), None, 1, 1)\nprint('returned')\n")
     r = _python(code, tmp_path, block=("gtsam",))

@@ -1,6 +1,6 @@
 import numpy as np
 
-from jaxvio import curve_fit
+from jaxvio.runs import curve_fit
 from jaxvio.factors import curve
 from jaxvio.solver import least_squares
 

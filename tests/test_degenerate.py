@@ -12,10 +12,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxvio import sim, so3
-from jaxvio.estimator import solve as _solve
+from jaxvio import sim
+from jaxvio.lie import so3
+from jaxvio.vio.estimator import solve as _solve
 from jaxvio.solver import Status
-from jaxvio.estimator import SlidingWindowEstimator, WindowConfig
+from jaxvio.vio.estimator import SlidingWindowEstimator, WindowConfig
 
 CFG = WindowConfig(window_size=6, max_landmarks=60, max_iterations=8)  # as tests/test_window.py: one compilation
 N_FRAMES = 36  # 1.2 s at 30 Hz

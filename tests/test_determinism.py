@@ -18,12 +18,14 @@ import numpy as np
 import pytest
 
 import jaxvio  # noqa: F401  (x64)
-from jaxvio import eval as ev
-from jaxvio import imu, jacobian_suite, sim, so3
-from jaxvio.check import check_jacobian
-from jaxvio.manifold import POSE, SO3
+from jaxvio.evaluation import trajectory as ev
+from jaxvio import imu, sim
+from jaxvio.evaluation import jacobian_suite
+from jaxvio.lie import so3
+from jaxvio.evaluation.jacobians import check_jacobian
+from jaxvio.lie.manifold import POSE, SO3
 from jaxvio.solver import least_squares
-from jaxvio.estimator import SlidingWindowEstimator, WindowConfig, solve_window
+from jaxvio.vio.estimator import SlidingWindowEstimator, WindowConfig, solve_window
 
 CFG = WindowConfig(window_size=6, max_landmarks=60, max_iterations=8)  # tests/test_window.py's capacity
 

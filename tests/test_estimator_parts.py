@@ -4,12 +4,13 @@ keyframe test, the IMU intervals, and the per-frame diagnostics of a run."""
 import numpy as np
 import pytest
 
-from jaxvio import imu, pose, sim, so3
-from jaxvio.estimator import SlidingWindowEstimator, WindowConfig
-from jaxvio.estimator.imu_intervals import ImuIntervals
-from jaxvio.estimator.keyframes import MIN_COMMON, is_keyframe
-from jaxvio.estimator.landmarks import Landmarks
-from jaxvio.estimator.solve import sqrt_information  # (the compiled whitening the estimator uses)
+from jaxvio import imu, sim
+from jaxvio.lie import pose, so3
+from jaxvio.vio.estimator import SlidingWindowEstimator, WindowConfig
+from jaxvio.vio.estimator.imu_intervals import ImuIntervals
+from jaxvio.vio.estimator.keyframes import MIN_COMMON, is_keyframe
+from jaxvio.vio.estimator.landmarks import Landmarks
+from jaxvio.vio.estimator.solve import sqrt_information  # (the compiled whitening the estimator uses)
 
 CFG = WindowConfig(window_size=6, max_landmarks=60, max_iterations=8)  # tests/test_window.py's capacity
 
@@ -36,7 +37,7 @@ def _camera(rng):
 
 def test_rehost_transfers_the_depth_of_the_same_world_point():
     """Oracle: the world point from host 0's ray and depth, expressed in the new host
-    camera with jaxvio.pose (inverse, transform), not the rotation-matrix code under test."""
+    camera with jaxvio.lie.pose (inverse, transform), not the rotation-matrix code under test."""
     rng = np.random.default_rng(0)
     T = [_camera(rng) for _ in range(3)]  # T_wc of frame slots 0..2
     cams = (np.stack([np.asarray(so3.to_matrix(t[3:])) for t in T]), np.stack([t[:3] for t in T]))

@@ -1,12 +1,12 @@
-"""Tests of jaxvio.eval: association, Umeyama / 4-DoF alignment, ATE and RPE."""
+"""Tests of jaxvio.evaluation.trajectory: association, Umeyama / 4-DoF alignment, ATE and RPE."""
 
 import numpy as np
 import pytest
 from scipy.optimize import minimize, minimize_scalar
 from scipy.spatial.transform import Rotation
 
-from jaxvio import eval as ev
-from jaxvio import pose, so3
+from jaxvio.evaluation import trajectory as ev
+from jaxvio.lie import pose, so3
 from conftest import random_quat
 
 DEG = np.pi / 180.0
@@ -241,7 +241,7 @@ def test_apply_transform_matches_pose_compose(rng):
     np.testing.assert_allclose(out[:, :3], expect[:, :3], atol=1e-12)
     sign = np.sign(np.sum(out[:, 3:] * expect[:, 3:], axis=1))[:, None]
     np.testing.assert_allclose(out[:, 3:] * sign, expect[:, 3:], atol=1e-12)
-    # orientation: same rotation as jaxvio.pose.compose with T = [t, q(R)] (s = 1)
+    # orientation: same rotation as jaxvio.lie.pose.compose with T = [t, q(R)] (s = 1)
     T = pose.make(t, so3.from_matrix(R))
     out1 = ev.apply_transform(poses, R, t)
     for k in range(poses.shape[0]):

@@ -9,13 +9,14 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxvio import robust, sim
-from jaxvio.problem import WindowProblem
-from jaxvio.state_layout import FRAME_DIM
+from jaxvio.solver import robust
+from jaxvio import sim
+from jaxvio.vio.problem import WindowProblem
+from jaxvio.factors.state_layout import FRAME_DIM
 from jaxvio.solver import Status
 from jaxvio.solver import factor_group as fg
-from jaxvio.estimator import solve_window, window_tolerances
-from jaxvio.window_builder import build_window
+from jaxvio.vio.estimator import solve_window, window_tolerances
+from jaxvio.vio.window_builder import build_window
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "factor_groups.md"
 
@@ -82,7 +83,7 @@ def test_build_window_with_given_points(raw, window):
                           **raw["kw"])
     np.testing.assert_array_equal(np.asarray(x1.inv_depth), np.asarray(x2.inv_depth))
     T_wc = np.asarray(raw["seq"].camera_poses)[0]
-    from jaxvio import so3
+    from jaxvio.lie import so3
     R_wc = np.asarray(so3.to_matrix(T_wc[3:]))
     host0 = np.flatnonzero((np.asarray(d1.host)[: ids.size] == 0) & np.asarray(d1.lm_mask)[: ids.size])
     assert host0.size > 10

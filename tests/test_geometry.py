@@ -1,4 +1,4 @@
-"""The geometry layer (jaxvio.so3, jaxvio.pose) on batches, NumPy and JAX, against scipy.
+"""The geometry layer (jaxvio.lie.so3, jaxvio.lie.pose) on batches, NumPy and JAX, against scipy.
 
 scipy's ``Rotation`` is the independent oracle (it stores quaternions ``[x, y, z, w]``,
 jaxvio ``[w, x, y, z]``).  Every function is called twice, with NumPy and with JAX
@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from jaxvio import pose, so3
+from jaxvio.lie import pose, so3
 
 # 9e-5: just inside the small-angle series (θ² < 1e-8), 1e-4 just outside it
 EDGE_ANGLES = [0.0, 1e-9, 9e-5, 1e-4, np.pi - 1e-6, np.pi]

@@ -1,4 +1,4 @@
-"""The estimator's health monitor (jaxvio.estimator.health): it flags the V1_01 start
+"""The estimator's health monitor (jaxvio.vio.estimator.health): it flags the V1_01 start
 from ASL's ground-truth poses with zero biases (which runs silently to kilometres) within
 1 s of data, in the class path, the compiled step, ``jaxvio run``'s output and
 metrics.json; it stays quiet on healthy runs (simulated, the shipped V1_02 segment, the
@@ -19,13 +19,14 @@ import pytest
 from scipy.spatial.transform import Rotation
 from scipy.stats import chi2
 
-from jaxvio import cli, runs, semireal
+from jaxvio import cli
+from jaxvio.runs import vio_run as runs, semireal
 from jaxvio.datasets import euroc
 from jaxvio.datasets import sequence as S
-from jaxvio.estimator import HealthConfig, SlidingWindowEstimator, StepSpec, WindowConfig
-from jaxvio.estimator import health as H
-from jaxvio.estimator import scan
-from jaxvio.estimator.solve import visual_errors
+from jaxvio.vio.estimator import HealthConfig, SlidingWindowEstimator, StepSpec, WindowConfig
+from jaxvio.vio.estimator import health as H
+from jaxvio.vio.estimator import scan
+from jaxvio.vio.estimator.solve import visual_errors
 
 REST = euroc.shipped("V1_01_rest")
 ASL = euroc.shipped("V1_01_asl", "groundtruth_tum.txt")
@@ -103,7 +104,7 @@ def test_the_v1_01_static_start_is_not_flagged(asl_static):
 def test_the_compiled_step_flags_the_same_frames(asl_zero_bias):
     """Oracle: the Python estimator's per-frame health column (frames.csv of the CLI run,
     same seed and frames): the scan's ``health`` output equals it frame for frame, and
-    :func:`jaxvio.estimator.scan.health_summary` gives the same first flag."""
+    :func:`jaxvio.vio.estimator.scan.health_summary` gives the same first flag."""
     sr = semireal.prepare(S.load_sequence(REST, groundtruth=ASL), duration=1.0)
     spec = StepSpec.create(WindowConfig(), sr.imu_noise_model())
     params, state, frames = runs.scan_inputs(sr, list(range(sr.n_frames)), spec)

@@ -89,13 +89,12 @@ def test_no_top_level_shim_re_exports_a_subpackage_module(shim):
 #: import its own layer and the layers below it, never one above.  A module is placed by
 #: the longest prefix listed here.
 LAYERS = {
-    "core": ("validate", "so3", "pose", "mat3", "manifold", "state_layout", "robust"),
+    "core": ("validate", "lie"),
     "solver": ("solver",),
-    "models": ("factors", "imu", "triangulation"),
-    "vio": ("problem", "window_check", "window_builder", "marginalization", "observability", "estimator", "batch",
-            "initialization", "bal"),
-    "data": ("datasets", "sim", "eval", "imu_eval", "check", "jacobian_suite", "curve_fit", "plotting"),
-    "runs": ("runs", "semireal"),
+    "models": ("factors", "imu"),
+    "vio": ("vio",),
+    "data": ("datasets", "sim", "evaluation"),
+    "runs": ("runs",),
     "apps": ("bench", "cli", "__main__"),
 }
 
@@ -134,6 +133,6 @@ def test_no_module_imports_a_higher_layer():
 
 
 def test_the_layer_check_finds_an_upward_import():
-    assert upward_imports({"jaxvio.so3": {"jaxvio.estimator.solve"}, "jaxvio.estimator.solve": set()}) == [
-        "jaxvio.so3 (core) → jaxvio.estimator.solve (vio)"]
-    assert upward_imports({"jaxvio.cli": {"jaxvio.so3"}, "jaxvio.so3": set()}) == []
+    assert upward_imports({"jaxvio.lie.so3": {"jaxvio.vio.estimator.solve"}, "jaxvio.vio.estimator.solve": set()}) == [
+        "jaxvio.lie.so3 (core) → jaxvio.vio.estimator.solve (vio)"]
+    assert upward_imports({"jaxvio.cli": {"jaxvio.lie.so3"}, "jaxvio.lie.so3": set()}) == []

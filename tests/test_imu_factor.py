@@ -6,10 +6,11 @@ import numpy as np
 import pytest
 
 import jaxvio  # noqa: F401
-from jaxvio import imu, pose, so3
+from jaxvio import imu
+from jaxvio.lie import pose, so3
 from jaxvio.factors import imu as imu_factor
-from jaxvio.check import check_jacobian
-from jaxvio.manifold import EUCLIDEAN, POSE
+from jaxvio.evaluation.jacobians import check_jacobian
+from jaxvio.lie.manifold import EUCLIDEAN, POSE
 
 T = np.linspace(0.0, 0.8, 161)
 BA = np.array([0.08, -0.05, 0.12])

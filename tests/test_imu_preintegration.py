@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 import jaxvio  # noqa: F401
-from jaxvio import imu, so3
+from jaxvio import imu
+from jaxvio.lie import so3
 from jaxvio.factors import imu as imu_factor
 
 T = np.linspace(0.0, 1.0, 201)  # 200 Hz, 1 s

@@ -1,5 +1,5 @@
 """The IMU factor on real data: the shipped EuRoC V1_02 slice (10 s of ADIS16448 at 200 Hz,
-ASL ground truth at 40 Hz), evaluated with ``jaxvio.imu_eval``.
+ASL ground truth at 40 Hz), evaluated with ``jaxvio.evaluation.imu``.
 
 Everything here uses only files shipped inside the package, so a fresh clone runs it.
 The numbers in the bounds were measured on that slice (89 segments of 0.1 s, the
@@ -16,7 +16,9 @@ import numpy as np
 import pytest
 
 import jaxvio  # noqa: F401  (float64)
-from jaxvio import imu, imu_eval, so3
+from jaxvio import imu
+from jaxvio.evaluation import imu as imu_eval
+from jaxvio.lie import so3
 from jaxvio.factors import imu as imu_factor
 
 

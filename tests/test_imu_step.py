@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 import jaxvio  # noqa: F401  (enables x64)
-from jaxvio import imu, so3
+from jaxvio import imu
+from jaxvio.lie import so3
 
 
 def _random_case(seed):

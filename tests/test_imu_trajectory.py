@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 
 import jaxvio  # noqa: F401
-from jaxvio import imu, so3
+from jaxvio import imu
+from jaxvio.lie import so3
 from jaxvio.factors import imu as imu_factor
 
 K = np.pi / 10

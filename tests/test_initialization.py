@@ -1,4 +1,4 @@
-"""Static initialization (jaxvio.initialization.static): the first state from the IMU at rest.
+"""Static initialization (jaxvio.vio.initialization.static): the first state from the IMU at rest.
 
 Oracles: synthetic rest samples drawn from the measurement model with a known attitude
 and known biases (the truth they were made from), and real EuRoC data, V1_01_easy's
@@ -9,10 +9,11 @@ import numpy as np
 import pytest
 
 import jaxvio  # noqa: F401
-from jaxvio import sim, so3
+from jaxvio import sim
+from jaxvio.lie import so3
 from jaxvio.datasets import euroc
 from jaxvio.imu import G_W, ImuNoise
-from jaxvio.initialization import rest_statistics, static_initialize
+from jaxvio.vio.initialization import rest_statistics, static_initialize
 
 RATE = 200.0
 

@@ -15,7 +15,7 @@ the test checks, to the end:
   iteration count, time and cost pair per solve), which are the estimator's result
   and are meant to grow; the resident set size grows by less than 64 MB;
 * the state stays finite and the online estimate on track;
-* the same run through the compiled step (``jaxvio.estimator.scan``, 100 frames per
+* the same run through the compiled step (``jaxvio.vio.estimator.scan``, 100 frames per
   chunk): one program, the resident set and JAX's live arrays flat after the warm-up,
   the loop's keyframe decisions on ≥ 99 % of the frames and its ATE within 5 % (also for
   the 3 minutes at rest below).
@@ -37,13 +37,13 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxvio import runs
-from jaxvio import eval as _eval
+from jaxvio.runs import vio_run as runs
+from jaxvio.evaluation import trajectory as _eval
 from jaxvio import imu as _imu
 from jaxvio import sim
-from jaxvio.estimator import SlidingWindowEstimator, StepSpec, WindowConfig, compilation_counts
-from jaxvio.estimator import scan as _scan
-from jaxvio.estimator import step as _step
+from jaxvio.vio.estimator import SlidingWindowEstimator, StepSpec, WindowConfig, compilation_counts
+from jaxvio.vio.estimator import scan as _scan
+from jaxvio.vio.estimator import step as _step
 
 CFG = WindowConfig(window_size=6, max_landmarks=60, max_iterations=8)
 DURATION = 600.0

@@ -11,8 +11,10 @@ import jax
 import numpy as np
 import pytest
 
-from jaxvio import robust, runs, sim
-from jaxvio.estimator import WindowConfig
+from jaxvio.solver import robust
+from jaxvio.runs import vio_run as runs
+from jaxvio import sim
+from jaxvio.vio.estimator import WindowConfig
 
 CFG = WindowConfig(window_size=6, max_landmarks=60, max_iterations=8)
 CHI2_95 = 5.99  # 95 % quantile of chi-square with 2 degrees of freedom

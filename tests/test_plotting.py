@@ -1,11 +1,12 @@
-"""jaxvio.plotting.line_plot: a PNG (or SVG) at the given path, drawn without touching pyplot's state."""
+"""jaxvio.evaluation.plotting.line_plot: a PNG (or SVG) at the given path, drawn without touching pyplot's state."""
 
 import matplotlib
 import matplotlib.image
 import matplotlib.pyplot as plt
 import numpy as np
 
-from jaxvio import plotting, runs
+from jaxvio.evaluation import plotting
+from jaxvio.runs import vio_run as runs
 
 
 def _pixels_of(img, hex_color):

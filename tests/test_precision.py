@@ -17,9 +17,10 @@ import numpy as np
 import pytest
 
 import jaxvio  # noqa: F401  (x64)
-from jaxvio import imu, sim, so3
+from jaxvio import imu, sim
+from jaxvio.lie import so3
 from jaxvio.solver import least_squares
-from jaxvio.estimator import SlidingWindowEstimator, WindowConfig
+from jaxvio.vio.estimator import SlidingWindowEstimator, WindowConfig
 
 F32, F64 = np.float32, np.float64
 CFG = WindowConfig(window_size=6, max_landmarks=60, max_iterations=8)  # tests/test_window.py's capacity
@@ -128,9 +129,9 @@ X64_OFF_SCRIPT = textwrap.dedent(
     """
     import jax, numpy as np, jaxvio
     from jaxvio import imu, sim
-    from jaxvio.check import check_jacobian
+    from jaxvio.evaluation.jacobians import check_jacobian
     from jaxvio.solver import least_squares
-    from jaxvio.estimator import SlidingWindowEstimator, WindowConfig, solve_window
+    from jaxvio.vio.estimator import SlidingWindowEstimator, WindowConfig, solve_window
 
     t = np.linspace(0.0, 0.1, 21)
     acc, gyr, z = np.tile([0.0, 0.0, 9.81], (21, 1)), np.zeros((21, 3)), np.zeros(3)

@@ -1,5 +1,5 @@
 """Property-based tests (hypothesis): SO(3) identities at random and edge-case angles, and
-every analytic factor Jacobian of :mod:`jaxvio.jacobian_suite` at hypothesis-drawn seeds.
+every analytic factor Jacobian of :mod:`jaxvio.evaluation.jacobian_suite` at hypothesis-drawn seeds.
 
 Angles are drawn from four regimes: exactly 0, tiny (1e-12 … 1e-7, the Taylor branches),
 ordinary (1e-7 … 3) and near π (π − 1e-3 … π − 1e-12).  The SO(3) functions are jitted
@@ -14,8 +14,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import jaxvio  # noqa: F401  (x64)
-from jaxvio import jacobian_suite, so3
-from jaxvio.check import check_jacobian
+from jaxvio.evaluation import jacobian_suite
+from jaxvio.lie import so3
+from jaxvio.evaluation.jacobians import check_jacobian
 
 PI = float(np.pi)
 SETTINGS = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])

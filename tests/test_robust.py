@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from scipy.optimize import least_squares as scipy_ls
 
-from jaxvio import robust
+from jaxvio.solver import robust
 from jaxvio.solver import least_squares
 
 KERNELS = [robust.L2(), robust.Huber(), robust.Cauchy(), robust.Tukey(), robust.GemanMcClure(1.5),

@@ -1,4 +1,4 @@
-"""Sequence folders (``jaxvio.datasets.sequence``) and semi-real VIO (``jaxvio.semireal``)."""
+"""Sequence folders (``jaxvio.datasets.sequence``) and semi-real VIO (``jaxvio.runs.semireal``)."""
 
 from __future__ import annotations
 
@@ -12,7 +12,9 @@ import numpy as np
 import pytest
 
 import jaxvio  # noqa: F401  (float64)
-from jaxvio import pose, runs, semireal, sim, so3
+from jaxvio.lie import pose, so3
+from jaxvio.runs import vio_run as runs, semireal
+from jaxvio import sim
 from jaxvio.datasets import euroc
 from jaxvio.datasets import sequence as S
 
@@ -363,7 +365,7 @@ def test_semireal_vio_on_the_shipped_segment(segment):
 
 def test_static_initialization_runs_the_segment_from_its_first_frame_without_ground_truth(segment):
     """No ground truth at the start: the first frame's state (t = 1.01 s) from the second
-    of IMU at rest before it (:func:`jaxvio.semireal.static_start`), then the whole
+    of IMU at rest before it (:func:`jaxvio.runs.semireal.static_start`), then the whole
     segment, 3.6 s of it standing still.  Measured (seed 0): ATE 4-DoF 0.042 m, where the
     ground-truth start gives 0.11 m (test above: standing still, both drift; ASL's first
     state is a batch estimate's); issue 15 asks ≤ 0.10 m.  The gyro bias ends within

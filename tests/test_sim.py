@@ -11,7 +11,8 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 import jaxvio  # noqa: F401  (enables x64)
-from jaxvio import pose, sim
+from jaxvio.lie import pose
+from jaxvio import sim
 
 TIMES = [0.0, 0.37, 1.9, 7.25, 13.0, 19.99]
 
@@ -30,7 +31,7 @@ def standard():
 
 
 # ---------------------------------------------------------------------------
-# quaternion helpers from scipy (independent of jaxvio.so3); scipy stores [x, y, z, w]
+# quaternion helpers from scipy (independent of jaxvio.lie.so3); scipy stores [x, y, z, w]
 # ---------------------------------------------------------------------------
 
 

@@ -32,10 +32,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxvio import imu, pose, sim
+from jaxvio import imu, sim
+from jaxvio.lie import pose
 from jaxvio.factors import imu as imu_factor
 from jaxvio.factors import vision
-from jaxvio.estimator import SlidingWindowEstimator, WindowConfig
+from jaxvio.vio.estimator import SlidingWindowEstimator, WindowConfig
 
 FRAME = 15
 SLIDES = 50
@@ -52,7 +53,7 @@ def _observe(seq, poses, j):
 
 def _active_visual(data, host_slot=None):
     """``(landmark slot, host slot, target slot)`` of every observation entry the window
-    uses, by :class:`jaxvio.problem.WindowData`'s documented meaning of its masks."""
+    uses, by :class:`jaxvio.vio.problem.WindowData`'s documented meaning of its masks."""
     lm, tg = data.obs_landmark, data.obs_frame
     h = data.host[lm]
     act = data.obs_mask & data.lm_mask[lm] & (tg != h) & data.frame_mask[tg] & data.frame_mask[h]

@@ -6,7 +6,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from jaxvio import so3
+from jaxvio.lie import so3
 from conftest import random_quat
 
 

@@ -5,8 +5,8 @@ import pytest
 from scipy.optimize import least_squares as scipy_ls
 from scipy.spatial.transform import Rotation
 
-from jaxvio import so3
-from jaxvio.manifold import SO3
+from jaxvio.lie import so3
+from jaxvio.lie.manifold import SO3
 from jaxvio.solver import STRATEGIES, Status, least_squares
 
 TIGHT = dict(gtol=1e-12, xtol=1e-12, ftol=1e-15, max_iterations=500)
@@ -253,7 +253,7 @@ def test_qr_keeps_digits_that_the_normal_equations_lose():
 
 
 def test_linear_solver_choice_and_validation(curve_data):
-    from jaxvio import robust
+    from jaxvio.solver import robust
     from jaxvio.solver.problem import make_problem
 
     x0 = np.zeros(3)

@@ -1,4 +1,4 @@
-"""The estimator as one compiled step (jaxvio.estimator.step): a run as a lax.scan over
+"""The estimator as one compiled step (jaxvio.vio.estimator.step): a run as a lax.scan over
 frames makes the same decisions and estimates as the Python estimator's add_frame loop,
 compiles once, refuses bad frames at the boundary, and batches over runs."""
 
@@ -8,10 +8,11 @@ import numpy as np
 import pytest
 
 import jaxvio  # noqa: F401
-from jaxvio import imu, runs, sim
-from jaxvio.estimator import WindowConfig
-from jaxvio.estimator import scan as _scan
-from jaxvio.estimator import step as _step
+from jaxvio import imu, sim
+from jaxvio.runs import vio_run as runs
+from jaxvio.vio.estimator import WindowConfig
+from jaxvio.vio.estimator import scan as _scan
+from jaxvio.vio.estimator import step as _step
 
 
 def _frames(seq, frames):

@@ -23,14 +23,15 @@ import numpy as np
 import pytest
 
 import jaxvio  # noqa: F401  (x64)
-from jaxvio import cli, imu, jacobian_suite, sim
-from jaxvio import eval as ev
-from jaxvio.check import check_jacobian
+from jaxvio import cli, imu, sim
+from jaxvio.evaluation import jacobian_suite
+from jaxvio.evaluation import trajectory as ev
+from jaxvio.evaluation.jacobians import check_jacobian
 from jaxvio.datasets import bal, euroc, nist
-from jaxvio.manifold import EUCLIDEAN, POSE, SO3
+from jaxvio.lie.manifold import EUCLIDEAN, POSE, SO3
 from jaxvio.solver import least_squares
 from jaxvio.validate import QuaternionNormWarning
-from jaxvio.estimator import SlidingWindowEstimator, WindowConfig, solve_window
+from jaxvio.vio.estimator import SlidingWindowEstimator, WindowConfig, solve_window
 
 DOC = Path(__file__).resolve().parent.parent / "docs" / "validation.md"
 CFG = WindowConfig(window_size=6, max_landmarks=60, max_iterations=8)  # the capacity of tests/test_window.py
@@ -227,7 +228,7 @@ CASES = {
     (LS, "sqrt_info", "shape (d, d) or (K, d, d), finite"):
         (lambda: least_squares(f_lin, X3, sqrt_info=np.full((1, 1), np.nan)), ValueError,
          "sqrt_info contains non-finite"),
-    (LS, "loss", "a kernel of jaxvio.robust or its name"):
+    (LS, "loss", "a kernel of jaxvio.solver.robust or its name"):
         (lambda: least_squares(f_lin, X3, loss="softl2"), ValueError, "unknown robust kernel 'softl2'"),
     (LS, "robust_mode", "'triggs' or 'first_order'"):
         (lambda: least_squares(f_lin, X3, robust_mode="second"), ValueError, "robust_mode must be one of"),

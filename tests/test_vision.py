@@ -3,10 +3,10 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from jaxvio import pose, so3
+from jaxvio.lie import pose, so3
 from jaxvio.factors import vision
-from jaxvio.check import check_jacobian
-from jaxvio.manifold import EUCLIDEAN, POSE
+from jaxvio.evaluation.jacobians import check_jacobian
+from jaxvio.lie.manifold import EUCLIDEAN, POSE
 from conftest import random_quat
 
 MANIFOLDS = (POSE, POSE, POSE, EUCLIDEAN, EUCLIDEAN, EUCLIDEAN)
@@ -100,7 +100,7 @@ def test_against_simulator_observations():
 def test_camera_from_body_batched_equals_the_pose_composition():
     """``triangulation.camera_from_body`` (numpy, one pass over a batch of poses) against
     ``pose.compose`` and ``pose.to_matrix`` (jnp), pose by pose."""
-    from jaxvio.triangulation import camera_from_body
+    from jaxvio.vio.triangulation import camera_from_body
 
     rng = np.random.default_rng(4)
     T_wb = np.stack([np.asarray(pose.make(rng.normal(size=3), random_quat(rng))) for _ in range(6)])
@@ -117,7 +117,7 @@ def test_camera_from_body_batched_equals_the_pose_composition():
 
 
 def test_linear_triangulation_recovers_a_point_from_exact_views():
-    from jaxvio.triangulation import camera_from_body, triangulate
+    from jaxvio.vio.triangulation import camera_from_body, triangulate
 
     rng = np.random.default_rng(5)
     X = np.array([1.0, -0.5, 6.0])

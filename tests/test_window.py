@@ -7,12 +7,14 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxvio import robust, sim
-from jaxvio.problem import Prior, WindowProblem, with_prior_gram
-from jaxvio.state_layout import FRAME_DIM
+from jaxvio.solver import robust
+from jaxvio import sim
+from jaxvio.vio.problem import Prior, WindowProblem, with_prior_gram
+from jaxvio.factors.state_layout import FRAME_DIM
 from jaxvio.solver import Status
-from jaxvio.marginalization import marginalize_frame, marginalize_oldest
-from jaxvio.estimator import SlidingWindowEstimator, WindowConfig, compilation_counts, solve_window, window_tolerances
+from jaxvio.vio.marginalization import marginalize_frame, marginalize_oldest
+from jaxvio.vio.estimator import (SlidingWindowEstimator, WindowConfig, compilation_counts, solve_window,
+    window_tolerances)
 
 CFG = WindowConfig(window_size=6, max_landmarks=60, max_iterations=8)
 
@@ -111,7 +113,7 @@ def test_schur_solve_equals_dense_solve(full_window):
 def _gauge_directions(est):
     """The four directions a VIO window cannot observe, built analytically:
     a global translation (x, y, z) and a rotation about gravity (yaw)."""
-    from jaxvio import so3
+    from jaxvio.lie import so3
 
     n, F = est.n, est.F
     dims = FRAME_DIM * F + est.M

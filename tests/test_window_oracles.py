@@ -4,13 +4,13 @@ none of the window's own code.
 Everything the oracles need is written here, from the public per-factor residuals
 (:func:`jaxvio.imu.residual`, :func:`jaxvio.vision.residual`, the prior's
 ``r₀ + J₀ (x ⊟ x_lin)`` with ``⊟`` from ``so3.log``), the retraction of the conventions
-(:func:`jaxvio.pose.plus`: ``p + δp``, ``q ⊗ Exp(δθ)``, additive speed-bias and inverse
+(:func:`jaxvio.lie.pose.plus`: ``p + δp``, ``q ⊗ Exp(δθ)``, additive speed-bias and inverse
 depth), the kernel's ``ρ`` alone (its ``ρ'`` and ``ρ''`` taken here with ``jax.grad``),
 ``jax.jacfwd`` / ``jax.grad`` and numpy.  Which factors enter is read from the window's
 raw fields (masks, host and frame slots), never from the window's groups, masks or
 ``linearize``.
 
-Conventions (docs/DESIGN.md, jaxvio.robust, jaxvio.problem): the tangent is
+Conventions (docs/DESIGN.md, jaxvio.solver.robust, jaxvio.vio.problem): the tangent is
 ``[δx_0 … δx_{F−1}, δλ_0 … δλ_{M−1}]`` with ``δx_k = [δp, δθ, δv, δb_a, δb_g]``; the cost
 ``F = ½ Σ ρ(‖f‖²)`` over whitened blocks ``f`` (IMU and prior plain least squares); the
 normal equations ``H δ = b`` with ``b = −∇F``; a prior stores ``J₀ᵀJ₀ = H*`` and
@@ -35,13 +35,15 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxvio import pose, robust, sim, so3
-from jaxvio.estimator import SlidingWindowEstimator, WindowConfig, solve_window, window_tolerances
+from jaxvio.lie import pose, so3
+from jaxvio.solver import robust
+from jaxvio import sim
+from jaxvio.vio.estimator import SlidingWindowEstimator, WindowConfig, solve_window, window_tolerances
 from jaxvio.factors import imu, vision
-from jaxvio.problem import WindowProblem, WindowState, with_prior_gram
+from jaxvio.vio.problem import WindowProblem, WindowState, with_prior_gram
 from jaxvio.solver import Status
-from jaxvio.state_layout import FRAME_DIM
-from jaxvio.window_builder import window_from_sequence
+from jaxvio.factors.state_layout import FRAME_DIM
+from jaxvio.vio.window_builder import window_from_sequence
 
 KERNEL = robust.Cauchy(1.0)
 # the capacity of tests/test_window.py: its compiled solve and marginalization come from
@@ -177,7 +179,7 @@ def kernel_derivatives(kernel, s):
 
 
 def visual_weights(kernel, mode, f):
-    """``W`` of each visual block, re-derived from ρ', ρ'' (jaxvio/robust.py's model):
+    """``W`` of each visual block, re-derived from ρ', ρ'' (jaxvio/solver/robust.py's model):
     first order ``ρ' I``; Triggs ``ρ' (I − f̂f̂ᵀ) + max(ρ' + 2ρ''s, 0) f̂f̂ᵀ``."""
     f = np.asarray(f)
     s = np.sum(f * f, axis=1)

@@ -5,7 +5,7 @@
 
 Same problem, same start, same iteration cap, same stopping tolerance for both:
 
-* jaxvio: :func:`jaxvio.bal.solve_bal` — LM (:data:`jaxvio.bal.CERES_LM`: ``D = μ diag(JᵀJ)``,
+* jaxvio: :func:`jaxvio.vio.bal.solve_bal` — LM (:data:`jaxvio.vio.bal.CERES_LM`: ``D = μ diag(JᵀJ)``,
   ``μ₀ = 1e-4``, Nielsen's update, function tolerance 1e-6), Schur complement on the 3×3
   point blocks, dense Cholesky of the camera system; jitted, compiled once (``compile``
   column), then the median of ``--repeats`` runs.
@@ -44,7 +44,7 @@ from pathlib import Path
 
 import numpy as np
 
-from jaxvio.bal import solve_bal
+from ..vio.bal import solve_bal
 from jaxvio.datasets import bal as bal_data
 
 from .common import gtsam_peer

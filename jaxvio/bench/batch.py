@@ -1,11 +1,11 @@
-"""Benchmark: many windows in one vmapped, jitted call (``jaxvio.batch.solve_windows``).
+"""Benchmark: many windows in one vmapped, jitted call (``jaxvio.vio.batch.solve_windows``).
 
     OPENBLAS_NUM_THREADS=1 jaxvio bench batch [--batches 1 4 16 64 256 1024] [--iterations 10]
         [--repeats 3] [--plot docs/batch_throughput.png]
 
 The window is the bench window of ``jaxvio bench window`` (11 keyframes, ~140
-landmarks, ~1300 visual factors, posed with :func:`jaxvio.window_builder.window_from_sequence`), copied B times with fresh pixel noise and perturbed start
-positions (:func:`jaxvio.batch.perturbed_copies`).  For each B: the compile time (once
+landmarks, ~1300 visual factors, posed with :func:`jaxvio.vio.window_builder.window_from_sequence`), copied B times with fresh pixel noise and perturbed start
+positions (:func:`jaxvio.vio.batch.perturbed_copies`).  For each B: the compile time (once
 per B), the median wall time of a batched solve (exactly ``--iterations`` LM
 iterations: tolerances 0), windows per second, and the speed-up over solving the same B
 windows one by one with ``solve_window``: each batched solve is paired with 5 lone
@@ -22,9 +22,10 @@ import time
 import jax
 import numpy as np
 
-from jaxvio import batch, plotting
-from jaxvio.problem import WindowProblem
-from jaxvio.estimator import solve_window, window_tolerances
+from ..vio import batch
+from ..evaluation import plotting
+from ..vio.problem import WindowProblem
+from ..vio.estimator import solve_window, window_tolerances
 
 from .common import load_average, timed
 from .window import bench_window
@@ -69,7 +70,7 @@ def main(argv=None):
               f"{np.median(ratios):.2f}x ({min(ratios):.2f}-{max(ratios):.2f}) |", flush=True)
     if a.plot:
         Bs, wps = np.array(rows).T
-        path = plotting.line_plot(a.plot, {"jaxvio.batch.solve_windows": (np.log2(Bs), wps),
+        path = plotting.line_plot(a.plot, {"jaxvio.vio.batch.solve_windows": (np.log2(Bs), wps),
                                            "one by one (solve_window loop)": (np.log2(Bs), np.full_like(wps, 1 / t_one))},
                                   title="Window solves per second vs batch size", xlabel="log2 B",
                                   ylabel="windows / s")

@@ -16,7 +16,7 @@ import time
 import jax
 import numpy as np
 
-from jaxvio.curve_fit import TOL, VARIANTS
+from ..runs.curve_fit import TOL, VARIANTS
 from jaxvio.factors import curve
 from jaxvio.solver import Tolerances, least_squares, run
 from jaxvio.solver.problem import make_problem

@@ -44,7 +44,7 @@ import gtsam
 import jax.numpy as jnp
 import numpy as np
 
-from jaxvio import so3
+from ..lie import so3
 
 X = lambda k: gtsam.symbol("x", k)  # noqa: E731
 V = lambda k: gtsam.symbol("v", k)  # noqa: E731

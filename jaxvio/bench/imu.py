@@ -32,7 +32,7 @@ the timed runs; compare numbers only between runs on an idle machine.
     GTSAM's loop) and many 200-sample segments (``--batches``) with
     ``preintegrate_batch`` and with the GTSAM loop over the segments.
 (c) The real EuRoC χ² of the IMU factor between ground-truth states
-    (``jaxvio.imu_eval``): the shipped 10 s slice, and the full 40 s V1_02 segment and
+    (``jaxvio.evaluation.imu``): the shipped 10 s slice, and the full 40 s V1_02 segment and
     V1_01_easy (RPNG's 20 Hz ground truth) from the project's shared data when
     ``--shared-data`` names the folder holding ``euroc/``.
 
@@ -50,7 +50,9 @@ from pathlib import Path
 import jax.numpy as jnp
 import numpy as np
 
-from jaxvio import imu, imu_eval, sim, so3
+from .. import imu, sim
+from ..evaluation import imu as imu_eval
+from ..lie import so3
 
 from .common import gtsam_peer
 from .imu_throughput import G, batch_table, throughput

@@ -3,8 +3,8 @@
     OPENBLAS_NUM_THREADS=1 jaxvio bench step [--duration 20] [--seeds 16] [--mc-duration 5]
 
 1. The demo's sequence (standard, seed 0) through the Python estimator
-   (``SlidingWindowEstimator.add_frame`` per frame, ``jaxvio.runs.run_frames``) and
-   through the compiled step (``lax.scan`` in chunks, ``jaxvio.estimator.scan.run``):
+   (``SlidingWindowEstimator.add_frame`` per frame, ``jaxvio.runs.vio_run.run_frames``) and
+   through the compiled step (``lax.scan`` in chunks, ``jaxvio.vio.estimator.scan.run``):
    compile time, wall time after compilation, the real-time factor (seconds of data per
    second of wall time), the share of frames with the same keyframe decision, and ATE.
 2. Monte Carlo: ``--seeds`` noise seeds of a ``--mc-duration`` s sequence in one compiled
@@ -22,9 +22,10 @@ import time
 import jax
 import numpy as np
 
-from jaxvio import runs, sim
-from jaxvio.estimator import StepSpec, WindowConfig
-from jaxvio.estimator import scan
+from ..runs import vio_run as runs
+from .. import sim
+from ..vio.estimator import StepSpec, WindowConfig
+from ..vio.estimator import scan
 
 from .common import load_average
 

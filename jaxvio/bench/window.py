@@ -4,7 +4,7 @@
         [--gtsam-repeats 11] [--no-gtsam] [--peak-n 2000]
 
 Two windows are posed from raw measurements of the simulator with the public
-constructor (:func:`jaxvio.window_builder.window_from_sequence`: ground-truth start with
+constructor (:func:`jaxvio.vio.window_builder.window_from_sequence`: ground-truth start with
 2 cm position noise on every frame but the first, the IMU samples between the frames,
 the pixel tracks, depths triangulated from the perturbed poses, a first-frame prior):
 
@@ -49,9 +49,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxvio import sim
-from jaxvio.problem import WindowProblem, with_prior_gram
-from jaxvio.estimator import solve_window, window_tolerances
-from jaxvio.window_builder import window_from_sequence
+from ..vio.problem import WindowProblem, with_prior_gram
+from ..vio.estimator import solve_window, window_tolerances
+from ..vio.window_builder import window_from_sequence
 
 from .common import gtsam_peer, load_average, timed, xla_flops
 

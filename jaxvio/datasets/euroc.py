@@ -194,7 +194,7 @@ class SensorConfig:
         """``T_BS`` as a jaxvio pose (7,) ``[p, q]`` (``q`` with ``w ≥ 0``)."""
         if self.T_BS is None:
             return None
-        from .. import so3
+        from ..lie import so3
 
         R = self.T_BS[:3, :3]
         if np.abs(R.T @ R - np.eye(3)).max() > 1e-6 or np.linalg.det(R) <= 0:

@@ -371,7 +371,7 @@ def _matrix_yaml(T: np.ndarray) -> str:
 
 
 def _pose_matrix(T: np.ndarray) -> np.ndarray:
-    from .. import so3
+    from ..lie import so3
 
     M = np.eye(4)
     M[:3, :3] = np.asarray(so3.to_matrix(np.asarray(T[3:], dtype=np.float64)))

@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from .. import so3
+from ..lie import so3
 
 _SMALL = 1e-8  # θ² below which the Taylor branches are used (dropped terms ~θ⁴)
 

@@ -36,9 +36,9 @@ import jax
 import jax.numpy as jnp
 import jax.scipy.linalg  # noqa: F401
 
-from .. import so3
+from ..lie import so3
 from ..imu import G_W, correct
-from ..state_layout import POSE_P, POSE_Q, SB_BA, SB_BG, SB_V
+from .state_layout import POSE_P, POSE_Q, SB_BA, SB_BG, SB_V
 
 
 def _split(pose_i, sb_i, pose_j, sb_j):

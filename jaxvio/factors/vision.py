@@ -15,7 +15,7 @@ A point with ``z`` (in frame ``j``) or ``λ`` below a small positive bound canno
 projected: its residual and Jacobians are zero and its ``valid`` flag false, so it
 carries no weight and produces no NaN or inf.
 
-Jacobians, all with respect to the tangents of :mod:`jaxvio.pose`
+Jacobians, all with respect to the tangents of :mod:`jaxvio.lie.pose`
 (``p + δp``, ``R·Exp(δθ)``), chained through ``∂r/∂f_cj`` (seed eq. 63):
 
 * pose i:  ``δp: R_bcᵀ R_wbjᵀ`` (64),  ``δθ: −R_bcᵀ R_wbjᵀ R_wbi [f_bi]×`` (67)
@@ -29,7 +29,7 @@ The same in camera terms, as the window evaluates it: with ``T_wc = T_wb T_bc`` 
 frame computed once per frame (:func:`camera_frame`), ``f_w = R_wci f_ci + p_wci``,
 ``f_cj = R_wcjᵀ (f_w − p_wcj)``, and eqs. 67 and 70 become
 ``δθ_i: −R_wcjᵀ [f_w − p_wbi]× R_wbi`` and ``δθ_j: R_wcjᵀ [f_w − p_wbj]× R_wbj``
-(``R [v]× Rᵀ = [R v]×``).  That form is written on scalars (:mod:`jaxvio.mat3`), so that
+(``R [v]× Rᵀ = [R v]×``).  That form is written on scalars (:mod:`jaxvio.lie.mat3`), so that
 under ``vmap`` it is elementwise arithmetic.
 """
 
@@ -37,7 +37,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from .. import mat3, so3
+from ..lie import mat3, so3
 
 Z_MIN = 1e-3  # smallest depth [m] in the target camera that is projected
 LAMBDA_MIN = 1e-6  # smallest inverse depth [1/m] accepted (a point 1000 km away)

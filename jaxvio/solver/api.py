@@ -23,7 +23,7 @@ from .dogleg import Dogleg
 from .linesearch import LineSearch
 from .lm import LevenbergMarquardt
 from .. import validate as _validate
-from ..manifold import POSE, SO3
+from ..lie.manifold import POSE, SO3
 from .common import Tolerances
 from .problem import DenseProblem, make_problem
 from .result import Result
@@ -128,9 +128,9 @@ def least_squares(
         :class:`jaxvio.solver.damping.Strategy` of your own; see :mod:`jaxvio.solver.damping`.
       jac: optional ``jac(x, *args)`` → Jacobian in the tangent space, shape
         ``(m, n)`` or ``(K, d, n)``; default ``jax.jacfwd`` through the retraction.
-      manifolds: one :class:`jaxvio.manifold.Manifold` per leaf of ``x0`` (or one
+      manifolds: one :class:`jaxvio.lie.manifold.Manifold` per leaf of ``x0`` (or one
         for all); default Euclidean.
-      loss: robust kernel (an instance from :mod:`jaxvio.robust`, or its name).
+      loss: robust kernel (an instance from :mod:`jaxvio.solver.robust`, or its name).
       sqrt_info: square-root information ``L`` (``LᵀL = Σ⁻¹``), ``(d, d)`` for all
         blocks or ``(K, d, d)`` per block.
       robust_mode: ``"triggs"`` (W = ρ'I + 2ρ''ffᵀ, safeguarded) or ``"first_order"``.

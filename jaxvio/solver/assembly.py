@@ -32,7 +32,7 @@ import dataclasses
 import jax.numpy as jnp
 import numpy as np
 
-from .. import robust as _robust
+from . import robust as _robust
 from . import factor_group as _fg
 from .linear import DenseSystem, QRSystem
 from .schur import BlockSparseCross, LeadingRowsCross, SchurSystem
@@ -238,7 +238,7 @@ def total_cost(groups, x, dense_terms=()):
 def dense_system(kernel, robust_mode: str, f, J, linear_solver: str = "qr"):
     """The engine's dense output for whitened blocks ``f (K, d)``, ``J (K, d, n)``:
     ``(QRSystem | DenseSystem, cost)``.  ``"qr"`` keeps the square-root form
-    (first-order weights, :func:`jaxvio.robust.weigh_first_order`); ``"cholesky"`` forms
+    (first-order weights, :func:`jaxvio.solver.robust.weigh_first_order`); ``"cholesky"`` forms
     ``H = Σ J̃ᵀJ̃``, ``b = −Σ Jᵀρ'f`` with the kernel's mode."""
     n = J.shape[2]
     fs, Js = f.T, jnp.transpose(J, (1, 2, 0))  # factor axis last

@@ -35,7 +35,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .. import robust as _robust
+from . import robust as _robust
 
 __all__ = ["Var", "Factor", "FactorGroup", "additive", "evaluate", "residuals"]
 
@@ -236,7 +236,7 @@ def evaluate(group: FactorGroup, x, autodiff: bool = False):
 
 
 def weigh(kernel, mode: str, f, Js):
-    """Robust weights of ``K`` blocks at once (seed eqs. 14-17, :func:`jaxvio.robust.weigh`),
+    """Robust weights of ``K`` blocks at once (seed eqs. 14-17, :func:`jaxvio.solver.robust.weigh`),
     factor axis last: ``f (d, K)``, ``Js`` each ``(d, n, K)``.
 
     Returns ``(ρ (K,), J̃s, ρ'f)`` with ``J̃ᵀJ̃ = Jᵀ W J`` block by block: first order

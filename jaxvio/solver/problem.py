@@ -25,8 +25,8 @@ from typing import Callable
 import jax
 import jax.numpy as jnp
 
-from .. import robust as _robust
-from ..manifold import EUCLIDEAN, Manifold
+from . import robust as _robust
+from ..lie.manifold import EUCLIDEAN, Manifold
 from . import assembly as _assembly
 from .linear import DenseSystem
 
@@ -144,7 +144,7 @@ def make_problem(residual_fn, x0, *, jac=None, manifolds=None, kernel=None, robu
     dims = []
     for i, (leaf, m) in enumerate(zip(leaves, manifolds)):
         if not isinstance(m, Manifold):
-            raise TypeError(f"manifolds[{i}] must be a jaxvio.manifold.Manifold, got {type(m).__name__}")
+            raise TypeError(f"manifolds[{i}] must be a jaxvio.lie.manifold.Manifold, got {type(m).__name__}")
         if m.ambient is not None and jnp.size(leaf) != m.ambient:
             raise ValueError(
                 f"x0 leaf {i} has {jnp.size(leaf)} entries but manifold {m.name!r} expects {m.ambient}"
