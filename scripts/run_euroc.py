@@ -40,7 +40,7 @@ import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
 import jaxvio  # noqa: E402,F401
-from jaxvio.runs import semireal
+from jaxvio.runs import semireal, semireal_features, semireal_frames
 from jaxvio.lie import so3  # noqa: E402
 from jaxvio.datasets import sequence  # noqa: E402
 from jaxvio.vio.estimator import WindowConfig  # noqa: E402
@@ -72,8 +72,8 @@ def gravity_at_rest(seq, t_max: float = 3.0, speed: float = 0.02) -> dict:
     lo, hi = gt.t[still][0], gt.t[still][-1]
     sel = (seq.imu.t >= lo) & (seq.imu.t <= hi)
     t = seq.imu.t[sel]
-    q = semireal.interpolate_poses(gt.t, gt.poses, t)[:, 3:]
-    ba = semireal.interpolate_rows(gt.t, gt.bias_acc, t) if gt.bias_acc is not None else np.zeros((t.size, 3))
+    q = semireal_frames.interpolate_poses(gt.t, gt.poses, t)[:, 3:]
+    ba = semireal_frames.interpolate_rows(gt.t, gt.bias_acc, t) if gt.bias_acc is not None else np.zeros((t.size, 3))
     g = np.asarray(_rotate(q, seq.imu.acc[sel] - ba)).mean(axis=0)
     return {"n": int(t.size), "span": (float(lo), float(hi)), "g": g, "norm": float(np.linalg.norm(g)),
             "horizontal": float(np.linalg.norm(g[:2])),
@@ -139,7 +139,7 @@ def main():
     if not a.data.is_dir():
         raise SystemExit(f"EuRoC data not found at {a.data} (set --data or JAXVIO_SHARED_DATA)")
     cfg = WindowConfig(max_iterations=a.iterations, ftol=a.ftol)
-    fd = semireal.FEATURE_DEFAULTS
+    fd = semireal_features.FEATURE_DEFAULTS
     print(f"semi-real VIO: real EuRoC IMU, synthetic features (seed {a.seed}, {fd['pixel_noise_px']:g} px, "
           f"<= {fd['max_features']} tracks, mean track {fd['mean_track_length']:g} frames); "
           f"window {cfg.window_size} + 1, "

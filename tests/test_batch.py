@@ -84,7 +84,7 @@ SHARDED = textwrap.dedent("""
     import numpy as np, jax
     sys.path.insert(0, {tests!r})
     from test_batch import window
-    from jaxvio import batch
+    from jaxvio.vio import batch
     assert jax.device_count() == 4, jax.devices()
     prob, x, d = window()
     xs, ds = batch.perturbed_copies(x, d, 8, seed=1)

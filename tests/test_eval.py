@@ -1,10 +1,11 @@
-"""Tests of jaxvio.evaluation.trajectory: association, Umeyama / 4-DoF alignment, ATE and RPE."""
+"""Tests of jaxvio.evaluation.association, .alignment (Umeyama / 4-DoF) and .trajectory (ATE and RPE)."""
 
 import numpy as np
 import pytest
 from scipy.optimize import minimize, minimize_scalar
 from scipy.spatial.transform import Rotation
 
+from jaxvio.evaluation import alignment, association
 from jaxvio.evaluation import trajectory as ev
 from jaxvio.lie import pose, so3
 from conftest import random_quat
@@ -74,7 +75,7 @@ def test_associate_jittered_different_rates(rng):
     k = np.arange(1, 58)
     t_est = 0.05 * k + rng.uniform(-2e-3, 2e-3, k.size)  # ~20 Hz, jittered
     t_est = np.concatenate([[-0.5], t_est, [5.0]])  # two stamps with no partner
-    i_est, i_ref = ev.associate(t_est, t_ref, max_dt=0.01)
+    i_est, i_ref = association.associate(t_est, t_ref, max_dt=0.01)
     # every in-range estimate is matched, to its nearest reference stamp
     np.testing.assert_array_equal(i_est, np.arange(1, k.size + 1))
     expect = np.array([np.argmin(np.abs(t_ref - t)) for t in t_est[1:-1]])
@@ -87,7 +88,7 @@ def test_associate_is_monotone_and_one_to_one(rng):
     t_est = np.arange(0.0, 1.0, 0.004) + rng.uniform(-1e-3, 1e-3, 250)
     t_est.sort()
     t_ref = np.arange(0.0, 1.0, 0.02) + 0.003
-    i_est, i_ref = ev.associate(t_est, t_ref, max_dt=0.01)
+    i_est, i_ref = association.associate(t_est, t_ref, max_dt=0.01)
     assert len(set(i_est.tolist())) == i_est.size
     assert len(set(i_ref.tolist())) == i_ref.size
     assert np.all(np.diff(i_est) > 0) and np.all(np.diff(i_ref) > 0)
@@ -97,9 +98,9 @@ def test_associate_is_monotone_and_one_to_one(rng):
 
 
 def test_associate_respects_max_dt():
-    i_est, i_ref = ev.associate([0.0, 1.0, 2.0], [0.02, 1.005, 2.5], max_dt=0.01)
+    i_est, i_ref = association.associate([0.0, 1.0, 2.0], [0.02, 1.005, 2.5], max_dt=0.01)
     assert i_est.tolist() == [1] and i_ref.tolist() == [1]
-    i_est, i_ref = ev.associate([0.0], [1.0])
+    i_est, i_ref = association.associate([0.0], [1.0])
     assert i_est.size == 0 and i_ref.size == 0
 
 
@@ -109,7 +110,7 @@ def test_align_se3_recovers_transform(rng, trial):
     X = random_trajectory(rng)[:, :3]
     R, t = random_rotation(rng), rng.normal(size=3) * 5
     Y = X @ R.T + t
-    R_h, t_h, s_h = ev.align_se3(X, Y)
+    R_h, t_h, s_h = alignment.align_se3(X, Y)
     np.testing.assert_allclose(R_h, R, atol=1e-9)
     np.testing.assert_allclose(t_h, t, atol=1e-9)
     assert s_h == 1.0
@@ -121,7 +122,7 @@ def test_align_sim3_recovers_transform(rng, trial):
     X = random_trajectory(rng)[:, :3]
     R, t, s = random_rotation(rng), rng.normal(size=3) * 5, 1.7
     Y = s * X @ R.T + t
-    R_h, t_h, s_h = ev.align_sim3(X, Y)
+    R_h, t_h, s_h = alignment.align_sim3(X, Y)
     np.testing.assert_allclose(R_h, R, atol=1e-9)
     np.testing.assert_allclose(t_h, t, atol=1e-9)
     assert s_h == pytest.approx(s, abs=1e-9)
@@ -133,7 +134,7 @@ def test_align_4dof_recovers_transform(rng, trial):
     psi = rng.uniform(-np.pi, np.pi)
     t = rng.normal(size=3) * 5
     Y = X @ rot_z(psi).T + t
-    R_h, t_h, s_h = ev.align_4dof(X, Y)
+    R_h, t_h, s_h = alignment.align_4dof(X, Y)
     np.testing.assert_allclose(R_h, rot_z(psi), atol=1e-9)
     np.testing.assert_allclose(t_h, t, atol=1e-9)
     assert s_h == 1.0
@@ -149,13 +150,13 @@ def test_align_sim3_is_optimal_on_noisy_points(rng):
         Rz = Rotation.from_rotvec(z[:3]).as_matrix()
         return np.sum((Y - (np.exp(z[6]) * X @ Rz.T + z[3:6])) ** 2)
 
-    R_h, t_h, s_h = ev.align_sim3(X, Y)
+    R_h, t_h, s_h = alignment.align_sim3(X, Y)
     z0 = np.concatenate([Rotation.from_matrix(R_h).as_rotvec(), t_h, [np.log(s_h)]])
     c0 = cost(z0)
     res = minimize(cost, z0 + 0.05 * rng.normal(size=7), method="BFGS", options={"gtol": 1e-10})
     assert c0 <= res.fun + 1e-9
     # se3 is optimal with the scale fixed at 1
-    R_e, t_e, _ = ev.align_se3(X, Y)
+    R_e, t_e, _ = alignment.align_se3(X, Y)
     ze = np.concatenate([Rotation.from_matrix(R_e).as_rotvec(), t_e, [0.0]])
     for _ in range(20):
         d = np.concatenate([1e-3 * rng.normal(size=6), [0.0]])
@@ -171,7 +172,7 @@ def test_align_4dof_closed_form_matches_1d_search(rng):
         Z = X @ rot_z(psi).T
         return np.sum((Y - Z - (Y - Z).mean(axis=0)) ** 2)
 
-    R_h, t_h, _ = ev.align_4dof(X, Y)
+    R_h, t_h, _ = alignment.align_4dof(X, Y)
     psi_h = np.arctan2(R_h[1, 0], R_h[0, 0])
     best = minimize_scalar(cost, bracket=(psi_h - 0.1, psi_h + 0.1), tol=1e-12)
     assert psi_h == pytest.approx(best.x, abs=1e-6)
@@ -181,7 +182,7 @@ def test_align_4dof_closed_form_matches_1d_search(rng):
 def test_umeyama_reflection_case_returns_a_rotation(rng):
     X = random_trajectory(rng)[:, :3]
     Y = X * np.array([1.0, 1.0, -1.0])  # mirror image: best orthogonal map is a reflection
-    for align in (ev.align_se3, ev.align_sim3):
+    for align in (alignment.align_se3, alignment.align_sim3):
         R, t, s = align(X, Y)
         np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-12)
         assert np.linalg.det(R) == pytest.approx(1.0, abs=1e-12)
@@ -192,7 +193,7 @@ def test_planar_points_align(rng):
     """Coplanar points (rank-2 cross-covariance) still determine the rotation."""
     P = square_path()[:, :3]
     R, t = random_rotation(rng), rng.normal(size=3)
-    R_h, t_h, _ = ev.align_se3(P, P @ R.T + t)
+    R_h, t_h, _ = alignment.align_se3(P, P @ R.T + t)
     np.testing.assert_allclose(R_h, R, atol=1e-9)
     np.testing.assert_allclose(t_h, t, atol=1e-9)
 
@@ -202,7 +203,7 @@ def test_4dof_does_not_absorb_roll_pitch(rng):
     tilt = Rotation.from_rotvec([2.0 * DEG, 0.0, 0.0]).as_matrix()  # 2° roll error
     A = rot_z(0.6) @ tilt
     est = transform_poses(ref, A, np.array([0.5, -1.0, 0.3]))
-    R_h, _, s_h = ev.align_4dof(est[:, :3], ref[:, :3])
+    R_h, _, s_h = alignment.align_4dof(est[:, :3], ref[:, :3])
     # a pure rotation about z
     np.testing.assert_allclose(R_h[2], [0.0, 0.0, 1.0], atol=1e-15)
     np.testing.assert_allclose(R_h[:2, 2], [0.0, 0.0], atol=1e-15)
@@ -220,15 +221,15 @@ def test_4dof_does_not_absorb_roll_pitch(rng):
 def test_alignment_rejects_degenerate_points():
     line = np.outer(np.linspace(0, 1, 10), [1.0, 2.0, 3.0])
     with pytest.raises(ValueError, match="collinear"):
-        ev.align_se3(line, line + 1.0)
+        alignment.align_se3(line, line + 1.0)
     with pytest.raises(ValueError, match="collinear"):
-        ev.align_sim3(np.ones((5, 3)), np.ones((5, 3)))
+        alignment.align_sim3(np.ones((5, 3)), np.ones((5, 3)))
     vertical = np.outer(np.linspace(0, 1, 10), [0.0, 0.0, 1.0])
     with pytest.raises(ValueError, match="horizontal"):
-        ev.align_4dof(vertical, vertical)
+        alignment.align_4dof(vertical, vertical)
     # a straight horizontal line is fine for 4-DoF: the yaw is determined
     flat = np.outer(np.linspace(0, 1, 10), [1.0, 0.0, 0.0])
-    R, t, _ = ev.align_4dof(flat, flat @ rot_z(0.3).T)
+    R, t, _ = alignment.align_4dof(flat, flat @ rot_z(0.3).T)
     np.testing.assert_allclose(R, rot_z(0.3), atol=1e-12)
 
 
@@ -236,14 +237,14 @@ def test_alignment_rejects_degenerate_points():
 def test_apply_transform_matches_pose_compose(rng):
     poses = random_trajectory(rng, 10)
     R, t, s = random_rotation(rng), rng.normal(size=3), 1.3
-    out = ev.apply_transform(poses, R, t, s)
+    out = alignment.apply_transform(poses, R, t, s)
     expect = transform_poses(poses, R, t, s)  # scipy reference; quaternion sign is free
     np.testing.assert_allclose(out[:, :3], expect[:, :3], atol=1e-12)
     sign = np.sign(np.sum(out[:, 3:] * expect[:, 3:], axis=1))[:, None]
     np.testing.assert_allclose(out[:, 3:] * sign, expect[:, 3:], atol=1e-12)
     # orientation: same rotation as jaxvio.lie.pose.compose with T = [t, q(R)] (s = 1)
     T = pose.make(t, so3.from_matrix(R))
-    out1 = ev.apply_transform(poses, R, t)
+    out1 = alignment.apply_transform(poses, R, t)
     for k in range(poses.shape[0]):
         ref = pose.compose(T, poses[k])
         np.testing.assert_allclose(out1[k, :3], ref[:3], atol=1e-12)
@@ -251,8 +252,8 @@ def test_apply_transform_matches_pose_compose(rng):
         assert d < 1e-12
     # positions: s R p + t;  points input works too
     np.testing.assert_allclose(out[:, :3], s * poses[:, :3] @ R.T + t, atol=1e-12)
-    np.testing.assert_allclose(ev.apply_transform(poses[:, :3], R, t, s), out[:, :3], atol=1e-12)
-    np.testing.assert_allclose(ev.apply_transform(poses[0], R, t, s), out[0], atol=1e-12)
+    np.testing.assert_allclose(alignment.apply_transform(poses[:, :3], R, t, s), out[:, :3], atol=1e-12)
+    np.testing.assert_allclose(alignment.apply_transform(poses[0], R, t, s), out[0], atol=1e-12)
 
 
 def test_path_length():
@@ -445,13 +446,13 @@ def test_bad_inputs_raise_value_error_naming_argument():
         ev.ate(est[:2], ref[:2], align="se3")
     ev.ate(est[:2], ref[:2], align="none")  # no alignment: two poses are fine
     with pytest.raises(ValueError, match=r"^X: alignment needs at least 3 poses/points, got 2$"):
-        ev.align_sim3(est[:2, :3], ref[:2, :3])
+        alignment.align_sim3(est[:2, :3], ref[:2, :3])
     with pytest.raises(ValueError, match=r"^X: alignment needs at least 3 poses/points, got 2$"):
-        ev.align_4dof(est[:2, :3], ref[:2, :3])
+        alignment.align_4dof(est[:2, :3], ref[:2, :3])
     with pytest.raises(ValueError, match=r"^Y has 39 rows but X has 40; associate"):
-        ev.align_se3(est[:, :3], ref[:-1, :3])
+        alignment.align_se3(est[:, :3], ref[:-1, :3])
     with pytest.raises(ValueError, match=r"^X contains non-finite values \(NaN or inf\), the first at index \(0, 0\)$"):
-        ev.align_se3(np.full((5, 3), np.nan), ref[:5, :3])
+        alignment.align_se3(np.full((5, 3), np.nan), ref[:5, :3])
     with pytest.raises(ValueError, match=r"^align must be one of \('se3', 'sim3', '4dof', 'none'\), got 'procrustes'$"):
         ev.ate(est, ref, align="procrustes")
     with pytest.raises(ValueError, match=r"^n_align must be an integer in \[3, 40\], got 2$"):
@@ -473,12 +474,12 @@ def test_bad_inputs_raise_value_error_naming_argument():
     with pytest.raises(ValueError, match=r"^est_poses: quaternion at index 0 has norm 0, too far from 1"):
         ev.ate(bad, ref)
     with pytest.raises(ValueError, match=r"^t_est must be strictly increasing: t_est\[2\] = 1\.0 < t_est\[1\] = 2\.0$"):
-        ev.associate([0.0, 2.0, 1.0], [0.0, 1.0])
+        association.associate([0.0, 2.0, 1.0], [0.0, 1.0])
     with pytest.raises(ValueError, match=r"^t_ref has non-finite timestamps \(first at index 1\)$"):
-        ev.associate([0.0, 1.0], [0.0, np.nan])
+        association.associate([0.0, 1.0], [0.0, np.nan])
     with pytest.raises(ValueError, match=r"^max_dt must be a finite non-negative number, got -1\.0$"):
-        ev.associate([0.0, 1.0], [0.0, 1.0], max_dt=-1.0)
+        association.associate([0.0, 1.0], [0.0, 1.0], max_dt=-1.0)
     with pytest.raises(ValueError, match=r"^p must have shape \(N, 3\) or \(N, 7\), got \(4, 2\)$"):
         ev.path_length(np.zeros((4, 2)))
     with pytest.raises(ValueError, match=r"^R must be a rotation matrix \(orthonormal, det \+1\)"):
-        ev.apply_transform(est, 2 * np.eye(3), np.zeros(3))
+        alignment.apply_transform(est, 2 * np.eye(3), np.zeros(3))

@@ -136,3 +136,25 @@ def test_the_layer_check_finds_an_upward_import():
     assert upward_imports({"jaxvio.lie.so3": {"jaxvio.vio.estimator.solve"}, "jaxvio.vio.estimator.solve": set()}) == [
         "jaxvio.lie.so3 (core) → jaxvio.vio.estimator.solve (vio)"]
     assert upward_imports({"jaxvio.cli": {"jaxvio.lie.so3"}, "jaxvio.lie.so3": set()}) == []
+
+
+#: The most lines a module of the package may have (docs/DESIGN.md, "Layers"): a longer
+#: one holds more than one concept and is split by concept.
+MAX_MODULE_LINES = 400
+
+
+def oversized(modules: dict[str, Path], limit: int = MAX_MODULE_LINES) -> list[str]:
+    """``"module (lines)"`` for every module longer than ``limit`` lines."""
+    sizes = {m: len(p.read_text(encoding="utf-8").splitlines()) for m, p in modules.items()}
+    return [f"{m} ({n})" for m, n in sorted(sizes.items()) if n > limit]
+
+
+def test_no_module_is_over_400_lines():
+    big = oversized(_modules())
+    assert not big, "modules over 400 lines (split them by concept):\n  " + "\n  ".join(big)
+
+
+def test_the_size_check_finds_a_long_module(tmp_path):
+    (tmp_path / "long.py").write_text("x = 1\n" * 401)
+    (tmp_path / "short.py").write_text("x = 1\n" * 400)
+    assert oversized({"long": tmp_path / "long.py", "short": tmp_path / "short.py"}) == ["long (401)"]

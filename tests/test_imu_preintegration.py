@@ -154,7 +154,7 @@ def test_a_segment_longer_than_a_piece_equals_the_one_piece_recursion(monkeypatc
     t = T + np.r_[0.0, np.random.default_rng(0).uniform(-1e-4, 1e-4, T.size - 2), 0.0]
     kw = dict(jacobian=method, propagation=propagation, sample_period=period)
     one = imu.preintegrate(t, ACC, GYR, BA, BG, NOISE, **kw)  # 201 samples: one piece
-    monkeypatch.setattr(imu, "MAX_PIECE", 64)  # pieces of 64 samples: 3 full, the last padded
+    monkeypatch.setattr(imu.preintegration, "MAX_PIECE", 64)  # pieces of 64 samples: 3 full, the last padded
     pieces = imu.preintegrate(t, ACC, GYR, BA, BG, NOISE, **kw)
     for f in FIELDS:
         np.testing.assert_allclose(np.asarray(getattr(pieces, f)), np.asarray(getattr(one, f)), rtol=1e-12,
@@ -165,7 +165,7 @@ def test_a_segment_longer_than_a_piece_equals_the_one_piece_recursion(monkeypatc
 
 
 def test_longer_segments_compile_nothing_new(monkeypatch):
-    monkeypatch.setattr(imu, "MAX_PIECE", 64)
+    monkeypatch.setattr(imu.preintegration, "MAX_PIECE", 64)
     t = np.linspace(0.0, 3.0, 601)
     acc, gyr = _samples(t)
     imu.preintegrate(t[:150], acc[:150], gyr[:150], BA, BG, NOISE)

@@ -18,6 +18,7 @@ import pytest
 import jaxvio  # noqa: F401  (float64)
 from jaxvio import imu
 from jaxvio.evaluation import imu as imu_eval
+from jaxvio.evaluation import imu_segments
 from jaxvio.lie import so3
 from jaxvio.factors import imu as imu_factor
 
@@ -91,7 +92,7 @@ def test_interpolated_end_samples():
     t = np.arange(5) * 0.005
     acc = np.arange(15, dtype=float).reshape(5, 3)
     gyr = -acc
-    ts, a, g, off = imu_eval.segment_samples(t, acc, gyr, 0.0025, 0.015, "interpolate", 1e-6)
+    ts, a, g, off = imu_segments.segment_samples(t, acc, gyr, 0.0025, 0.015, "interpolate", 1e-6)
     np.testing.assert_allclose(ts, [0.0025, 0.005, 0.010, 0.015])
     np.testing.assert_allclose(a[0], 0.5 * (acc[0] + acc[1]))
     np.testing.assert_allclose(a[1:], acc[1:4])

@@ -13,7 +13,7 @@ import pytest
 
 import jaxvio  # noqa: F401  (float64)
 from jaxvio.lie import pose, so3
-from jaxvio.runs import vio_run as runs, semireal
+from jaxvio.runs import vio_run as runs, semireal, semireal_features, semireal_frames
 from jaxvio import sim
 from jaxvio.datasets import euroc
 from jaxvio.datasets import sequence as S
@@ -164,18 +164,18 @@ def test_interpolate_poses_is_slerp():
     q0 = np.asarray(so3.exp(np.array([0.3, -0.1, 0.2])))
     q1 = np.asarray(so3.mul(q0, so3.exp(0.8 * axis)))
     P = np.array([np.r_[0.0, 0.0, 0.0, q0], np.r_[2.0, -4.0, 1.0, -q1]])  # -q1: the same rotation, other sign
-    out = semireal.interpolate_poses([1.0, 3.0], P, [1.0, 1.5, 3.0])
+    out = semireal_frames.interpolate_poses([1.0, 3.0], P, [1.0, 1.5, 3.0])
     np.testing.assert_allclose(out[0], P[0], atol=1e-15)
     np.testing.assert_allclose(out[1, :3], [0.5, -1.0, 0.25])
     np.testing.assert_allclose(out[1, 3:], so3.mul(q0, so3.exp(0.2 * axis)), atol=1e-14)  # a quarter of the angle
     rel = so3.mul(so3.conj(q1), out[2, 3:])
     assert abs(abs(float(rel[0])) - 1.0) < 1e-14
     with pytest.raises(ValueError, match="no extrapolation"):
-        semireal.interpolate_poses([1.0, 3.0], P, [3.5])
+        semireal_frames.interpolate_poses([1.0, 3.0], P, [3.5])
 
 
 def test_frame_times_on_the_shipped_segment(segment):
-    stamps, info = semireal.frame_times(segment)
+    stamps, info = semireal_frames.frame_times(segment)
     gt = segment.groundtruth.timestamps_ns
     assert stamps[0] == gt[0] and np.all(np.diff(stamps) == 50_000_000)  # 20 Hz, exact nanoseconds
     assert np.isin(stamps, gt).all()  # 40 Hz ground truth: every second row
@@ -186,7 +186,7 @@ def test_frame_times_on_the_shipped_segment(segment):
     keep = (g.t < 3.0) | (g.t > 3.5)
     cut = dataclasses.replace(g, **{k: getattr(g, k)[keep] for k in
                                     ("timestamps_ns", "t", "p", "q", "v", "bias_gyro", "bias_acc")})
-    stamps2, info2 = semireal.frame_times(dataclasses.replace(segment, groundtruth=cut))
+    stamps2, info2 = semireal_frames.frame_times(dataclasses.replace(segment, groundtruth=cut))
     t2 = (stamps2 - segment.t0_ns) / 1e9
     assert info2["n_gt_gaps"] == 1 and info2["in_gt_gaps"] == 10
     assert not np.any((t2 > 3.0) & (t2 < 3.5)) and stamps2.size == stamps.size - 10
@@ -264,7 +264,7 @@ def test_track_lengths_are_geometric_and_end_with_visibility():
     rng = np.random.default_rng(0)
     pts = np.column_stack([rng.uniform(-2, 2, 400), rng.uniform(-1.2, 1.2, 400), rng.uniform(3, 6, 400)])
     F, L = 300, 8.0
-    f = semireal.synthesize_features(_static_cameras(F), INTR, RES, seed=1, points=pts, mean_track_length=L,
+    f = semireal_features.synthesize_features(_static_cameras(F), INTR, RES, seed=1, points=pts, mean_track_length=L,
                                      max_features=100)
     assert np.all(np.bincount(f.frame) == 100)  # enough visible points: the tracker keeps 100 tracks
     for tid in np.unique(f.track)[:500]:  # a track lives in consecutive frames
@@ -280,7 +280,7 @@ def test_track_lengths_are_geometric_and_end_with_visibility():
     # a camera sliding sideways: points leave the view and their tracks end
     moving = _static_cameras(60)
     moving[:, 0] = np.linspace(0.0, 6.0, 60)
-    g = semireal.synthesize_features(moving, INTR, RES, seed=2, points=pts, mean_track_length=1e9)
+    g = semireal_features.synthesize_features(moving, INTR, RES, seed=2, points=pts, mean_track_length=1e9)
     Xc = pts[g.point] - moving[g.frame, :3]
     assert np.all(Xc[:, 2] > 0) and np.abs(g.uv - Xc[:, :2] / Xc[:, 2:3]).max() < 5 / INTR[0]  # noisy, in view
     assert g.n_visible[-1] < g.n_visible[0]
@@ -289,7 +289,7 @@ def test_track_lengths_are_geometric_and_end_with_visibility():
 def test_outlier_fraction_and_pixel_noise():
     rng = np.random.default_rng(1)
     pts = np.column_stack([rng.uniform(-2, 2, 300), rng.uniform(-1.2, 1.2, 300), rng.uniform(3, 6, 300)])
-    f = semireal.synthesize_features(_static_cameras(50), INTR, RES, seed=4, points=pts, pixel_noise_px=0.0,
+    f = semireal_features.synthesize_features(_static_cameras(50), INTR, RES, seed=4, points=pts, pixel_noise_px=0.0,
                                      outlier_fraction=0.1)
     assert f.outlier.sum() == round(0.1 * len(f))
     np.testing.assert_array_equal(f.uv[~f.outlier], f.uv_true[~f.outlier])
@@ -297,20 +297,20 @@ def test_outlier_fraction_and_pixel_noise():
     assert np.median(err_px[f.outlier]) > 50  # random pixels, far from the true ones
     px = f.uv[f.outlier] * INTR[:2] + INTR[2:]
     assert np.all((px >= 0) & (px < RES))
-    g = semireal.synthesize_features(_static_cameras(50), INTR, RES, seed=4, points=pts, pixel_noise_px=1.0)
+    g = semireal_features.synthesize_features(_static_cameras(50), INTR, RES, seed=4, points=pts, pixel_noise_px=1.0)
     d = (g.uv - g.uv_true) * INTR[:2]
     np.testing.assert_allclose(d.std(axis=0), 1.0, rtol=0.03)
     assert abs(d.mean()) < 0.02
     with pytest.raises(ValueError, match="outlier_fraction"):
-        semireal.synthesize_features(_static_cameras(5), INTR, RES, outlier_fraction=1.5)
+        semireal_features.synthesize_features(_static_cameras(5), INTR, RES, outlier_fraction=1.5)
     with pytest.raises(ValueError, match="mean_track_length"):
-        semireal.synthesize_features(_static_cameras(5), INTR, RES, mean_track_length=0.5)
+        semireal_features.synthesize_features(_static_cameras(5), INTR, RES, mean_track_length=0.5)
 
 
 def test_room_points_keep_clear_of_the_path():
     cams = _static_cameras(20)
     cams[:, 0] = np.linspace(-1.0, 1.0, 20)
-    f = semireal.synthesize_features(cams, INTR, RES, seed=0, n_landmarks=800, margin=2.0, clearance=0.5)
+    f = semireal_features.synthesize_features(cams, INTR, RES, seed=0, n_landmarks=800, margin=2.0, clearance=0.5)
     P = f.points
     assert P.shape == (800, 3)
     assert np.all(P >= cams[:, :3].min(0) - 2.0 - 1e-12) and np.all(P <= cams[:, :3].max(0) + 2.0 + 1e-12)

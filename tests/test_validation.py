@@ -25,6 +25,7 @@ import pytest
 import jaxvio  # noqa: F401  (x64)
 from jaxvio import cli, imu, sim
 from jaxvio.evaluation import jacobian_suite
+from jaxvio.evaluation import alignment, association
 from jaxvio.evaluation import trajectory as ev
 from jaxvio.evaluation.jacobians import check_jacobian
 from jaxvio.datasets import bal, euroc, nist
@@ -408,15 +409,15 @@ CASES = {
         (lambda: ev.ate(POSES, POSES, n_align=2), ValueError, "n_align must be an integer in"),
     ("eval.rpe", "delta, unit, t", "delta > 0 (integer for frames), a known unit, t for seconds"):
         (lambda: ev.rpe(POSES, POSES, delta=1.5), ValueError, "delta must be a positive integer"),
-    ("eval.associate", "t_est, t_ref", "finite, strictly increasing"):
-        (lambda: ev.associate([0.0, 2.0, 1.0], [0.0, 1.0]), ValueError, r"t_est must be strictly increasing: t_est\[2\]"),
-    ("eval.associate", "max_dt", "finite, ≥ 0"):
-        (lambda: ev.associate([0.0, 1.0], [0.0, 1.0], max_dt=-1.0), ValueError, "max_dt must be"),
-    ("eval.align_se3 / align_sim3 / align_4dof", "X, Y", "shape (N, 3), finite, N ≥ 3, not degenerate"):
-        (lambda: ev.align_se3(np.zeros((5, 3)), np.zeros((5, 3))), ValueError,
+    ("association.associate", "t_est, t_ref", "finite, strictly increasing"):
+        (lambda: association.associate([0.0, 2.0, 1.0], [0.0, 1.0]), ValueError, r"t_est must be strictly increasing: t_est\[2\]"),
+    ("association.associate", "max_dt", "finite, ≥ 0"):
+        (lambda: association.associate([0.0, 1.0], [0.0, 1.0], max_dt=-1.0), ValueError, "max_dt must be"),
+    ("alignment.align_se3 / align_sim3 / align_4dof", "X, Y", "shape (N, 3), finite, N ≥ 3, not degenerate"):
+        (lambda: alignment.align_se3(np.zeros((5, 3)), np.zeros((5, 3))), ValueError,
          r"^X/Y: the points are collinear or coincident, so the rotation of the alignment is not determined"),
-    ("eval.apply_transform", "R, t, s", "a rotation, shape (3,), finite s > 0"):
-        (lambda: ev.apply_transform(POSES, 2.0 * np.eye(3), Z3), ValueError, "R must be a rotation matrix"),
+    ("alignment.apply_transform", "R, t, s", "a rotation, shape (3,), finite s > 0"):
+        (lambda: alignment.apply_transform(POSES, 2.0 * np.eye(3), Z3), ValueError, "R must be a rotation matrix"),
     # ---- command line (exit status 2, the message on stderr)
     ("jaxvio demo", "--duration", "> 0"): (lambda: cli.main(["demo", "--duration", "-1"]), "exit status 2",
                                           "jaxvio demo: error: --duration must be positive"),

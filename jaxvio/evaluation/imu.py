@@ -7,30 +7,9 @@ into segments between ground-truth states picked every ``1/rate_hz`` seconds
 evaluates the IMU factor :func:`jaxvio.factors.imu.residual` between the two ground-truth
 states.  If the ground truth were the truth and the noise model were right, the
 whitened squared residual ``χ² = rᵀ Σ⁻¹ r`` would follow a chi-square distribution
-with 15 degrees of freedom (mean 15, 95 % below 24.996).
-
-Segment ends
-------------
-The ground-truth states sit at fixed times, the IMU samples at their own.  Two ways
-to build the ``(K+1,)`` sample arrays of a segment ``[t_i, t_j]`` (``ends=``):
-
-* ``"interpolate"`` (default): the interior samples are the IMU samples strictly
-  inside ``(t_i, t_j)`` (farther than ``snap_tol`` from both ends); the two end
-  samples are linearly interpolated to exactly ``t_i`` and ``t_j`` (when an IMU
-  sample lies within ``snap_tol`` of an end, that sample is used, at the
-  ground-truth time).  The segment therefore spans exactly the time between the
-  two states.
-* ``"snap"``: each end moves to the nearest IMU sample and the segment is
-  integrated between those sample times, while the states stay at the
-  ground-truth times.  The mismatch (up to half an IMU period, reported as
-  ``end_offset``) is a modelling error of about ``|v| · offset`` in position, so
-  this mode is only sensible when the stamps coincide.
-
-On the EuRoC files shipped with jaxvio (``V1_02_segment``) every ground-truth stamp
-*is* an IMU stamp (both are on the same 5 ms grid, truncated to 10 µs), so both
-modes give identical segments; on ``V1_01_easy`` with RPNG's 20 Hz ground truth the
-stamps differ by 0 or 256 ns (a float64 round trip in that file's history), below
-the default ``snap_tol`` of 1 µs.
+with 15 degrees of freedom (mean 15, 95 % below 24.996).  How a segment's samples are
+built from the IMU stream (``ends="interpolate"`` or ``"snap"``) is described in
+:mod:`jaxvio.evaluation.imu_segments`.
 
 Statistics
 ----------
@@ -86,7 +65,7 @@ the smoothed ground truth does not contain.  Raw medians on the shipped slice:
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Optional
 
 import jax
@@ -97,12 +76,12 @@ from jax.scipy.linalg import solve_triangular
 from .. import imu as _imu
 from ..factors import imu as _imu_factor
 from ..factors.state_layout import R_MOTION, R_P, R_Q, R_V, SB_BA, SB_BG
+from .imu_segments import _select_states, segment_samples
 
 __all__ = [
     "CHI2_95",
     "SegmentEvaluation",
     "evaluate_segment",
-    "segment_samples",
     "chi2_summary",
     "default_noise",
     "load_shipped",
@@ -115,6 +94,10 @@ CHI2_95 = {3: 7.814727903251179, 6: 12.591587243743977, 9: 16.918977604620448, 1
 CHI2_MEDIAN = {3: 2.3659738843753377, 6: 5.348120627447118, 9: 8.342832692252955, 15: 14.338859510956645}
 
 _IDX_PV = np.r_[R_P, R_V]  # [r_p, r_v]
+#: The per-segment statistics of :class:`SegmentEvaluation`, in the order :func:`_factor_stats` returns them.
+_STATS = ("residual", "sigma", "chi2", "chi2_9", "chi2_rot", "chi2_pv")
+#: Its per-segment arrays.
+_ARRAYS = ("t_i", "t_j", "gt_index_i", "gt_index_j", "n_samples", "end_offset", "speed") + _STATS
 
 
 def default_noise() -> "_imu.ImuNoise":
@@ -142,20 +125,20 @@ def chi2_summary(chi2, dof: int) -> dict:
         from scipy.stats import chi2 as _chi2
 
         q95, med_ref = float(_chi2.ppf(0.95, dof)), float(_chi2.ppf(0.5, dof))
-    mean = float(np.mean(c)) if c.size else math.nan
-    median = float(np.median(c)) if c.size else math.nan
+    stats = (np.median(c), np.mean(c), np.percentile(c, 95), np.mean(c < q95)) if c.size else (math.nan,) * 4
+    median, mean, p95, frac = (float(x) for x in stats)
     return {
         "dof": int(dof),
         "n": int(c.size),
         "median": median,
         "mean": mean,
-        "p95": float(np.percentile(c, 95)) if c.size else math.nan,
-        "frac_below_q95": float(np.mean(c < q95)) if c.size else math.nan,
+        "p95": p95,
+        "frac_below_q95": frac,
         "q95": float(q95),
         "expected_mean": float(dof),
         "expected_median": float(med_ref),
-        "inflation_mean": math.sqrt(mean / dof) if c.size else math.nan,
-        "inflation_median": math.sqrt(median / med_ref) if c.size else math.nan,
+        "inflation_mean": math.sqrt(mean / dof),  # nan without segments
+        "inflation_median": math.sqrt(median / med_ref),
     }
 
 
@@ -210,14 +193,7 @@ class SegmentEvaluation:
     def select(self, mask) -> "SegmentEvaluation":
         """The segments where ``mask`` (N,) is true (e.g. ``ev.speed > 0.1``)."""
         m = np.asarray(mask, dtype=bool)
-        arrays = {
-            f: getattr(self, f)[m]
-            for f in (
-                "t_i", "t_j", "gt_index_i", "gt_index_j", "n_samples", "end_offset", "speed",
-                "residual", "sigma", "chi2", "chi2_9", "chi2_rot", "chi2_pv",
-            )
-        }
-        return SegmentEvaluation(**arrays, noise=self.noise, rate_hz=self.rate_hz, ends=self.ends)
+        return replace(self, **{f: getattr(self, f)[m] for f in _ARRAYS})
 
     def summary(self) -> dict:
         """Chi-square summaries (:func:`chi2_summary`) and median raw residual norms.
@@ -226,16 +202,19 @@ class SegmentEvaluation:
         ``"median_r_p"`` [m], ``"median_r_q"`` [rad], ``"median_r_v"`` [m/s],
         ``"n"``, ``"duration"`` (median segment length [s]).
         """
+        def median(x):
+            return float(np.median(x)) if len(self) else math.nan
+
         return {
             "n": len(self),
-            "duration": float(np.median(self.t_j - self.t_i)) if len(self) else math.nan,
+            "duration": median(self.t_j - self.t_i),
             "chi2_15": chi2_summary(self.chi2, 15),
             "chi2_9": chi2_summary(self.chi2_9, 9),
             "chi2_rot": chi2_summary(self.chi2_rot, 3),
             "chi2_pv": chi2_summary(self.chi2_pv, 6),
-            "median_r_p": float(np.median(self.r_p_norm)) if len(self) else math.nan,
-            "median_r_q": float(np.median(self.r_q_norm)) if len(self) else math.nan,
-            "median_r_v": float(np.median(self.r_v_norm)) if len(self) else math.nan,
+            "median_r_p": median(self.r_p_norm),
+            "median_r_q": median(self.r_q_norm),
+            "median_r_v": median(self.r_v_norm),
         }
 
     def inflation_factor(self, dims: str = "9", statistic: str = "mean") -> float:
@@ -246,61 +225,6 @@ class SegmentEvaluation:
         if statistic not in ("mean", "median"):
             raise ValueError(f"statistic must be 'mean' or 'median', got {statistic!r}")
         return self.summary()[key][f"inflation_{statistic}"]
-
-
-# --------------------------------------------------------------------------------------
-# segment construction
-
-
-def _select_states(t_gt: np.ndarray, t_lo: float, t_hi: float, rate_hz: float) -> np.ndarray:
-    """Ground-truth rows nearest to a grid of period ``1/rate_hz`` inside ``[t_lo, t_hi]``."""
-    inside = np.nonzero((t_gt >= t_lo) & (t_gt <= t_hi))[0]
-    if inside.size < 2:
-        return inside
-    tg = t_gt[inside]
-    period = 1.0 / rate_hz
-    gt_dt = float(np.median(np.diff(tg)))
-    if gt_dt > period * (1 + 1e-6):
-        raise ValueError(f"rate_hz={rate_hz} is above the ground-truth rate (~{1.0 / gt_dt:.4g} Hz)")
-    grid = tg[0] + period * np.arange(int(math.floor((tg[-1] - tg[0]) / period + 1e-9)) + 1)
-    k = np.clip(np.searchsorted(tg, grid), 1, tg.size - 1)
-    k = np.where(np.abs(tg[k - 1] - grid) <= np.abs(tg[k] - grid), k - 1, k)
-    ok = np.abs(tg[k] - grid) <= 0.5 * gt_dt + 1e-9
-    return np.unique(inside[k[ok]])
-
-
-def _interp_row(t_imu, x, tq):
-    """Linear interpolation of the rows of ``x`` (N, 3) at the scalar time ``tq``."""
-    return np.stack([np.interp(tq, t_imu, x[:, c]) for c in range(x.shape[1])])
-
-
-def segment_samples(t_imu, acc, gyr, ta, tb, ends, snap_tol):
-    """``(t, acc, gyr, end_offset)``: the IMU samples of ``[ta, tb]``.
-
-    ``ends="snap"``: the samples nearest to ``ta`` and ``tb`` and those between
-    (``end_offset`` = the larger time gap); ``"interpolate"``: the samples strictly
-    inside, plus linearly interpolated samples at ``ta`` and ``tb`` (samples within
-    ``snap_tol`` of an end are taken as the end).  See the module docstring.
-    """
-    if ends == "snap":
-        ka = int(np.argmin(np.abs(t_imu - ta)))
-        kb = int(np.argmin(np.abs(t_imu - tb)))
-        if kb <= ka:
-            raise ValueError(f"segment [{ta}, {tb}] s snaps to fewer than two IMU samples")
-        off = max(abs(t_imu[ka] - ta), abs(t_imu[kb] - tb))
-        return t_imu[ka : kb + 1], acc[ka : kb + 1], gyr[ka : kb + 1], off
-    inner = np.nonzero((t_imu > ta + snap_tol) & (t_imu < tb - snap_tol))[0]
-    ends_rows = []
-    for te in (ta, tb):
-        k = int(np.argmin(np.abs(t_imu - te)))
-        if abs(t_imu[k] - te) <= snap_tol:
-            ends_rows.append((acc[k], gyr[k]))
-        else:
-            ends_rows.append((_interp_row(t_imu, acc, te), _interp_row(t_imu, gyr, te)))
-    t = np.concatenate([[ta], t_imu[inner], [tb]])
-    a = np.concatenate([ends_rows[0][0][None], acc[inner], ends_rows[1][0][None]])
-    g = np.concatenate([ends_rows[0][1][None], gyr[inner], ends_rows[1][1][None]])
-    return t, a, g, 0.0
 
 
 # --------------------------------------------------------------------------------------
@@ -353,7 +277,7 @@ def evaluate_segment(
         ``1/rate_hz`` starting at the first ground-truth row inside the IMU's span
         (rows farther than half a ground-truth period from the grid are skipped,
         and so are segments longer than 1.5 periods, i.e. across gaps).
-      ends: ``"interpolate"`` or ``"snap"`` (module docstring).
+      ends: ``"interpolate"`` or ``"snap"`` (:mod:`jaxvio.evaluation.imu_segments`).
       snap_tol: [s] an IMU sample this close to a segment end is used as the end sample.
       gravity: ``g_w`` (3,), default ``jaxvio.imu.G_W`` = ``[0, 0, 9.81]``.
       t_range: optional ``(t_lo, t_hi)`` [s, IMU time base] restricting the states.
@@ -389,43 +313,26 @@ def evaluate_segment(
     segs = [(a, b) + segment_samples(t_imu, acc, gyr, t_gt[a], t_gt[b], ends, snap_tol) for a, b in pairs]
 
     n = len(segs)
-    out = {
-        "residual": np.zeros((n, 15)),
-        "sigma": np.zeros((n, 15)),
-        "chi2": np.zeros(n),
-        "chi2_9": np.zeros(n),
-        "chi2_rot": np.zeros(n),
-        "chi2_pv": np.zeros(n),
-    }
+    out = {key: np.zeros((n, 15) if key in ("residual", "sigma") else n) for key in _STATS}
+    ia = np.array([s[0] for s in segs], dtype=np.int64)
+    ib = np.array([s[1] for s in segs], dtype=np.int64)
     counts = np.array([s[2].shape[0] for s in segs], dtype=np.int64)
     for count in np.unique(counts):  # one compiled batch per segment length
         idx = np.nonzero(counts == count)[0]
-        ia = np.array([segs[k][0] for k in idx])
-        ib = np.array([segs[k][1] for k in idx])
-        res = _batched_stats(
-            jnp.asarray(np.stack([segs[k][2] for k in idx])),
-            jnp.asarray(np.stack([segs[k][3] for k in idx])),
-            jnp.asarray(np.stack([segs[k][4] for k in idx])),
-            jnp.asarray(poses[ia]),
-            jnp.asarray(sbs[ia]),
-            jnp.asarray(poses[ib]),
-            jnp.asarray(sbs[ib]),
-            noise,
-            jnp.asarray(g),
-        )
-        for key, val in zip(("residual", "sigma", "chi2", "chi2_9", "chi2_rot", "chi2_pv"), res):
+        samples = (jnp.asarray(np.stack([segs[k][c] for k in idx])) for c in (2, 3, 4))
+        states = (jnp.asarray(x[r[idx]]) for r in (ia, ib) for x in (poses, sbs))  # i, then j
+        res = _batched_stats(*samples, *states, noise, jnp.asarray(g))
+        for key, val in zip(_STATS, res):
             out[key][idx] = np.asarray(val)
 
-    ia = np.array([s[0] for s in segs], dtype=np.int64)
-    ib = np.array([s[1] for s in segs], dtype=np.int64)
     return SegmentEvaluation(
-        t_i=t_gt[ia] if n else np.zeros(0),
-        t_j=t_gt[ib] if n else np.zeros(0),
+        t_i=t_gt[ia],
+        t_j=t_gt[ib],
         gt_index_i=ia,
         gt_index_j=ib,
         n_samples=counts,
         end_offset=np.array([s[5] for s in segs], dtype=np.float64),
-        speed=np.linalg.norm(np.asarray(gt.v)[ia], axis=1) if n else np.zeros(0),
+        speed=np.linalg.norm(np.asarray(gt.v)[ia], axis=1),
         noise=noise,
         rate_hz=float(rate_hz),
         ends=ends,

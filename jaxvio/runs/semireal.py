@@ -20,12 +20,12 @@ Pipeline (:func:`prepare`, :func:`run_sequence`), on a
    periods).  ``start`` (seconds, or ``"motion"``: the first frame where the
    ground-truth speed exceeds 0.1 m/s) and ``duration`` pick the frames of the run.
 2. **Ground truth at the frames.**  Position linear, orientation by slerp
-   (:func:`interpolate_poses`); velocity and biases linear, from the ground-truth file
-   when it has them.  A pose-only file (TUM) gives the velocity by central finite
+   (:func:`jaxvio.runs.semireal_frames.interpolate_poses`); velocity and biases
+   linear, from the ground-truth file when it has them.  A pose-only file (TUM) gives the velocity by central finite
    differences of its positions and zero biases; ``SemiRealSequence.velocity_source``
    and ``bias_source`` say which was used.
-3. **Landmarks and tracks** (:func:`synthesize_features`), unless the sequence has a
-   ``features/data.csv``, which is then used as it is.  Camera poses
+3. **Landmarks and tracks** (:func:`jaxvio.runs.semireal_features.synthesize_features`),
+   unless the sequence has a ``features/data.csv``, which is then used as it is.  Camera poses
    ``T_wc = T_wb · T_bc`` with cam0's ``T_BS``; pinhole projection with cam0's
    ``fu, fv, cu, cv`` and resolution (distortion is not simulated: the observations
    are already on the normalized plane, as after undistortion).
@@ -34,26 +34,8 @@ Pipeline (:func:`prepare`, :func:`run_sequence`), on a
    IMU-only dead reckoning from the same state; ATE (4-DoF and SE(3)) and RPE of the
    online estimate against the interpolated ground truth (:func:`jaxvio.runs.vio_run.run_frames`).
 
-Landmark model (:func:`synthesize_features`).  The points fill "the room": the
-bounding box of the camera positions grown by ``margin`` on every side.  A fraction
-``wall_fraction`` lies on the six faces of that box (walls, floor, ceiling; area
-weighted), the rest inside it (clutter), none closer than ``clearance`` to any
-camera position.  A point is *visible* in a frame when its depth is in
-``(min_depth, max_depth)`` and its noise-free pixel ``(fu x/z + cu, fv y/z + cv)``
-lies in the image (no occlusion).  The tracker works like VINS-Mono's front end: it
-keeps at most ``max_features`` tracks; each frame, a track continues while its point
-stays visible, but breaks with probability ``1 / mean_track_length`` (so track
-lengths are geometric with that mean when visibility does not end them first); the
-free places are filled with new tracks on visible, untracked points chosen at
-random (a point whose track just broke is not picked again in the same frame).
-Every track gets a fresh landmark id, as a re-detected corner would.  Pixel noise
-``N(0, σ_px²)`` per pixel axis becomes ``σ_px / fu`` and ``σ_px / fv`` on the
-normalized plane.  ``outlier_fraction`` replaces exactly
-``round(outlier_fraction · N)`` of the N observations, chosen at random, by a
-uniformly random pixel of the image (flagged in ``FeatureTracks.outlier``).
-
-All randomness comes from ``numpy.random.SeedSequence(seed)``: one stream for the
-points, one for the tracker, one for the noise and outliers.
+Steps 1 and 2 are :mod:`jaxvio.runs.semireal_frames`; the landmark and tracker model of
+step 3, and its random streams, are :mod:`jaxvio.runs.semireal_features`.
 
 Measured (``scripts/run_euroc.py --from-motion --tum``, seed 0, default settings;
 ATE RMSE after 4-DoF alignment, online estimate; dead reckoning from the same state):
@@ -88,321 +70,25 @@ better, because it stays bounded.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
-import jax
 import numpy as np
 
 from . import vio_run as _runs
-from ..lie import so3
+from . import semireal_frames as _frames
+from . import semireal_features as _features
+from ..lie import pose
 from ..datasets.sequence import Features, Sequence
-from ..evaluation.imu import segment_samples
+from ..evaluation.imu_segments import segment_samples
 from ..vio.estimator import WindowConfig
 from ..vio import initialization as _init
 
 __all__ = [
-    "FeatureTracks",
     "SemiRealSequence",
-    "interpolate_poses",
-    "interpolate_rows",
-    "camera_poses",
-    "frame_times",
-    "synthesize_features",
     "prepare",
     "run_sequence",
     "metrics",
 ]
-
-#: Default landmark and tracker settings (see :func:`synthesize_features`).
-FEATURE_DEFAULTS = dict(n_landmarks=3000, margin=3.0, wall_fraction=0.5, clearance=0.5, min_depth=0.3,
-                        max_depth=10.0, max_features=150, mean_track_length=20.0, pixel_noise_px=1.0,
-                        outlier_fraction=0.0)
-
-_log = jax.jit(jax.vmap(so3.log))
-_exp = jax.jit(jax.vmap(so3.exp))
-
-
-# ---------------------------------------------------------------------------
-# interpolation
-# ---------------------------------------------------------------------------
-
-
-def _bracket(t_src: np.ndarray, t: np.ndarray, name: str):
-    """Left index ``k`` and weight ``s`` with ``t = (1 − s) t_src[k] + s t_src[k+1]``."""
-    t_src = np.asarray(t_src, dtype=np.float64)
-    t = np.asarray(t, dtype=np.float64)
-    if t_src.ndim != 1 or t_src.size < 2 or np.any(np.diff(t_src) <= 0):
-        raise ValueError(f"{name}: the source times must be (N >= 2,) and strictly increasing")
-    tol = 1e-9
-    if t.size and (t.min() < t_src[0] - tol or t.max() > t_src[-1] + tol):
-        raise ValueError(f"{name}: query times {t.min():.6f} to {t.max():.6f} s leave the source span "
-                         f"{t_src[0]:.6f} to {t_src[-1]:.6f} s (no extrapolation)")
-    k = np.clip(np.searchsorted(t_src, t, side="right") - 1, 0, t_src.size - 2)
-    s = np.clip((t - t_src[k]) / (t_src[k + 1] - t_src[k]), 0.0, 1.0)
-    return k, s
-
-
-def interpolate_rows(t_src, x, t) -> np.ndarray:
-    """Linear interpolation of the rows of ``x`` (N, d) at times ``t`` (M,) → (M, d)."""
-    x = np.asarray(x, dtype=np.float64)
-    k, s = _bracket(t_src, t, "interpolate_rows")
-    return (1.0 - s)[:, None] * x[k] + s[:, None] * x[k + 1]
-
-
-def interpolate_poses(t_src, poses, t) -> np.ndarray:
-    """Poses (N, 7) ``[p, q]`` at times ``t`` (M,): ``p`` linear, ``q`` by slerp.
-
-    Between rows ``k`` and ``k+1``, with ``s = (t − t_k)/(t_{k+1} − t_k)``:
-    ``q(t) = q_k ⊗ Exp(s · Log(q_k* ⊗ q_{k+1}))`` along the shorter arc (``Log``
-    flips its argument to ``w ≥ 0``), which is exactly ``q_k`` at ``s = 0`` and
-    ``±q_{k+1}`` at ``s = 1``.
-    """
-    P = np.asarray(poses, dtype=np.float64)
-    if P.ndim != 2 or P.shape[1] != 7:
-        raise ValueError(f"poses must be (N, 7) [p, q], got {P.shape}")
-    k, s = _bracket(t_src, t, "interpolate_poses")
-    q = P[:, 3:] / np.linalg.norm(P[:, 3:], axis=1, keepdims=True)
-    q0, q1 = q[k], q[k + 1]
-    phi = np.asarray(_log(so3.mul(so3.conj(q0), q1)))
-    qt = so3.mul(q0, np.asarray(_exp(s[:, None] * phi)))
-    p = (1.0 - s)[:, None] * P[k, :3] + s[:, None] * P[k + 1, :3]
-    return np.concatenate([p, qt / np.linalg.norm(qt, axis=1, keepdims=True)], axis=1)
-
-
-def camera_poses(body_poses, T_bc) -> np.ndarray:
-    """``T_wc = T_wb · T_bc`` for poses (N, 7): ``p_wc = p_wb + R_wb t_bc``, ``q_wc = q_wb ⊗ q_bc``."""
-    B = np.asarray(body_poses, dtype=np.float64)
-    T = np.asarray(T_bc, dtype=np.float64)
-    q_bc = np.broadcast_to(T[3:], B[:, 3:].shape)
-    return np.concatenate([B[:, :3] + so3.rotate(B[:, 3:], np.broadcast_to(T[:3], B[:, :3].shape)),
-                           so3.mul(B[:, 3:], q_bc)], axis=1)
-
-
-# ---------------------------------------------------------------------------
-# frame times and ground truth at the frames
-# ---------------------------------------------------------------------------
-
-
-def frame_times(seq: Sequence, *, rate_hz: float | None = None,
-                max_gt_gap: float | None = None) -> tuple[np.ndarray, dict]:
-    """Camera frame stamps (F,) int64 [ns] for a semi-real run, and what was left out.
-
-    ``seq.cam_timestamps_ns`` when present, else a grid of period ``1/rate_hz``
-    (default cam0's rate) from the first ground-truth stamp inside the IMU span.
-    Frames outside the IMU or ground-truth span, or between two ground-truth rows
-    more than ``max_gt_gap`` [s] apart (default 2.5 × the median ground-truth
-    interval), are dropped.  Returns ``(stamps, info)`` with ``info`` counting the dropped frames
-    (``"outside"``, ``"in_gt_gaps"``) and ``"n_gt_gaps"``, ``"gt_rate_hz"``.
-    """
-    imu_ts = np.asarray(seq.imu.timestamps_ns, dtype=np.int64)
-    gt_ts = np.asarray(seq.groundtruth.timestamps_ns, dtype=np.int64)
-    lo, hi = max(imu_ts[0], gt_ts[0]), min(imu_ts[-1], gt_ts[-1])
-    gt_dt = np.diff(gt_ts).astype(np.float64) / 1e9
-    med = float(np.median(gt_dt)) if gt_dt.size else math.inf
-    gap = 2.5 * med if max_gt_gap is None else float(max_gt_gap)
-    if not gap > 0:
-        raise ValueError(f"max_gt_gap must be positive, got {max_gt_gap!r}")
-    if seq.cam_timestamps_ns is not None:
-        cand = np.asarray(seq.cam_timestamps_ns, dtype=np.int64)
-    else:
-        rate = seq.camera_rate if rate_hz is None else float(rate_hz)
-        if not (math.isfinite(rate) and rate > 0):
-            raise ValueError(f"rate_hz must be positive and finite, got {rate_hz!r}")
-        first = gt_ts[np.searchsorted(gt_ts, lo)]
-        step = int(round(1e9 / rate))
-        cand = first + step * np.arange((hi - first) // step + 1, dtype=np.int64)
-    inside = (cand >= lo) & (cand <= hi)
-    k = np.clip(np.searchsorted(gt_ts, cand, side="right") - 1, 0, gt_ts.size - 2)
-    on_row = gt_ts[k] == cand
-    in_gap = ~on_row & (gt_dt[k] > gap) if gt_dt.size else np.zeros(cand.shape, bool)
-    keep = inside & ~in_gap
-    stamps = cand[keep]
-    if stamps.size < 2:
-        raise ValueError(f"{seq.path}: fewer than two camera frames lie inside both the IMU and the ground-truth spans")
-    info = dict(candidates=int(cand.size), outside=int((~inside).sum()), in_gt_gaps=int((inside & in_gap).sum()),
-                n_gt_gaps=int((gt_dt > gap).sum()), gt_rate_hz=1.0 / med if med > 0 else math.nan,
-                max_gt_gap=gap)
-    return stamps, info
-
-
-def _ground_truth_at(seq: Sequence, t: np.ndarray):
-    gt = seq.groundtruth
-    poses = interpolate_poses(gt.t, gt.poses, t)
-    if gt.v is not None:
-        v, v_src = interpolate_rows(gt.t, gt.v, t), "ground truth"
-    else:
-        v, v_src = interpolate_rows(gt.t, np.gradient(gt.p, gt.t, axis=0), t), \
-            "central finite differences of the ground-truth positions"
-    if gt.bias_acc is not None:
-        ba, bg = interpolate_rows(gt.t, gt.bias_acc, t), interpolate_rows(gt.t, gt.bias_gyro, t)
-        b_src = "ground truth"
-    else:
-        ba = bg = np.zeros((t.size, 3))
-        b_src = "zero (the ground-truth file has none)"
-    return poses, v, ba, bg, v_src, b_src
-
-
-# ---------------------------------------------------------------------------
-# synthetic landmarks and tracks
-# ---------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class FeatureTracks:
-    """Synthetic observations, sorted by frame then track.
-
-    ``frame`` (N,) frame index; ``track`` (N,) landmark id given to the estimator
-    (one per track); ``point`` (N,) index into ``points`` (P, 3) world points;
-    ``uv`` (N, 2) noisy observations (outliers included), ``uv_true`` (N, 2)
-    noise-free projections, both on the normalized plane; ``outlier`` (N,) bool;
-    ``n_frames``; ``n_visible`` (F,) visible points per frame; ``settings``.
-    """
-
-    frame: np.ndarray
-    track: np.ndarray
-    point: np.ndarray
-    uv: np.ndarray
-    uv_true: np.ndarray
-    outlier: np.ndarray
-    points: np.ndarray
-    n_frames: int
-    n_visible: np.ndarray
-    settings: dict = field(default_factory=dict)
-
-    def __len__(self) -> int:
-        return int(self.frame.shape[0])
-
-    def frame_observations(self, j: int) -> tuple[np.ndarray, np.ndarray]:
-        lo, hi = np.searchsorted(self.frame, [j, j + 1])
-        return self.track[lo:hi], self.uv[lo:hi]
-
-    def track_lengths(self) -> np.ndarray:
-        """Observations per track (frames a track lasted), indexed by track id."""
-        return np.bincount(self.track)
-
-    def summary(self) -> dict:
-        lengths = self.track_lengths()
-        lengths = lengths[lengths > 0]
-        per_frame = np.bincount(self.frame, minlength=self.n_frames)
-        return dict(observations=len(self), tracks=int(lengths.size), points=int(self.points.shape[0]),
-                    mean_track_length=float(lengths.mean()) if lengths.size else 0.0,
-                    median_track_length=float(np.median(lengths)) if lengths.size else 0.0,
-                    features_per_frame_median=float(np.median(per_frame)),
-                    features_per_frame_min=int(per_frame.min()),
-                    visible_per_frame_median=float(np.median(self.n_visible)),
-                    outliers=int(self.outlier.sum()))
-
-
-def _room_points(rng, centres, n, margin, wall_fraction, clearance):
-    """``n`` points: ``wall_fraction`` on the faces of the grown bounding box, the rest inside."""
-    lo, hi = centres.min(axis=0) - margin, centres.max(axis=0) + margin
-    size = hi - lo
-    n_wall = int(round(wall_fraction * n))
-    areas = np.array([size[1] * size[2], size[0] * size[2], size[0] * size[1]])  # faces normal to x, y, z
-    axis = rng.choice(3, size=n_wall, p=areas / areas.sum())
-    side = rng.integers(0, 2, size=n_wall)
-    wall = lo + rng.uniform(size=(n_wall, 3)) * size
-    wall[np.arange(n_wall), axis] = np.where(side == 0, lo[axis], hi[axis])
-    inner = []
-    need = n - n_wall
-    while need > 0:  # rejection of points within `clearance` of a camera position
-        cand = lo + rng.uniform(size=(2 * need + 16, 3)) * size
-        d2 = np.concatenate([((c[:, None, :] - centres[None]) ** 2).sum(-1).min(1)
-                             for c in np.array_split(cand, max(1, cand.shape[0] // 256))])
-        cand = cand[d2 >= clearance**2][:need]
-        inner.append(cand)
-        need -= cand.shape[0]
-    return np.concatenate([wall] + inner, axis=0)
-
-
-def _project(T_wc, points, intr, size, min_depth, max_depth):
-    """Normalized ``uv`` (P, 2) of ``points`` in camera ``T_wc`` and their visibility (P,)."""
-    pc = so3.rotate(np.broadcast_to(so3.conj(T_wc[3:]), (points.shape[0], 4)), points - T_wc[:3])
-    z = pc[:, 2]
-    front = (z > min_depth) & (z < max_depth)
-    zs = np.where(front, z, 1.0)
-    uv = pc[:, :2] / zs[:, None]
-    px, py = intr[0] * uv[:, 0] + intr[2], intr[1] * uv[:, 1] + intr[3]
-    vis = front & (px >= 0) & (px < size[0]) & (py >= 0) & (py < size[1])
-    return uv, vis
-
-
-def synthesize_features(cam_poses, intrinsics, resolution, *, seed=0, points=None, **options) -> FeatureTracks:
-    """Synthetic landmarks and feature tracks seen from the camera poses ``T_wc`` (F, 7).
-
-    ``intrinsics`` ``(fu, fv, cu, cv)`` [px], ``resolution`` ``(width, height)``.
-    ``options`` override :data:`FEATURE_DEFAULTS` (the model is in the module
-    docstring): ``n_landmarks``, ``margin`` [m], ``wall_fraction``, ``clearance``
-    [m], ``min_depth``, ``max_depth`` [m], ``max_features``, ``mean_track_length``
-    [frames], ``pixel_noise_px``, ``outlier_fraction``.  ``points`` (P, 3) replaces
-    the generated landmarks.
-    """
-    unknown = set(options) - set(FEATURE_DEFAULTS)
-    if unknown:
-        raise ValueError(f"unknown feature option(s) {sorted(unknown)}; choose from {sorted(FEATURE_DEFAULTS)}")
-    o = {**FEATURE_DEFAULTS, **options}
-    for key in ("margin", "clearance", "min_depth", "max_depth", "mean_track_length", "pixel_noise_px"):
-        v = o[key]
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
-            raise ValueError(f"{key} must be a finite non-negative number, got {v!r}")
-    if not o["max_depth"] > o["min_depth"]:
-        raise ValueError(f"max_depth ({o['max_depth']}) must exceed min_depth ({o['min_depth']})")
-    if o["mean_track_length"] < 1:
-        raise ValueError(f"mean_track_length must be >= 1 frame, got {o['mean_track_length']!r}")
-    if not 0.0 <= o["outlier_fraction"] <= 1.0 or not 0.0 <= o["wall_fraction"] <= 1.0:
-        raise ValueError("outlier_fraction and wall_fraction must lie in [0, 1], got "
-                         f"{o['outlier_fraction']!r}, {o['wall_fraction']!r}")
-    for key in ("n_landmarks", "max_features"):
-        if isinstance(o[key], bool) or int(o[key]) != o[key] or o[key] < 1:
-            raise ValueError(f"{key} must be a positive integer, got {o[key]!r}")
-    C = np.asarray(cam_poses, dtype=np.float64)
-    if C.ndim != 2 or C.shape[1] != 7 or not np.all(np.isfinite(C)):
-        raise ValueError(f"cam_poses must be finite (F, 7) poses T_wc, got shape {C.shape}")
-    intr = np.asarray(intrinsics, dtype=np.float64).reshape(4)
-    size = tuple(int(v) for v in resolution)
-    rng_pts, rng_trk, rng_obs = (np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(3))
-    if points is None:
-        points = _room_points(rng_pts, C[:, :3], int(o["n_landmarks"]), o["margin"], o["wall_fraction"],
-                              o["clearance"])
-    points = np.asarray(points, dtype=np.float64)
-    P, F = points.shape[0], C.shape[0]
-    p_break = 1.0 / o["mean_track_length"]
-    track_of = np.full(P, -1, dtype=np.int64)
-    next_id = 0
-    frames, tracks, pts, uvs, n_visible = [], [], [], [], np.zeros(F, np.int64)
-    for j in range(F):
-        uv, vis = _project(C[j], points, intr, size, o["min_depth"], o["max_depth"])
-        n_visible[j] = vis.sum()
-        alive = (track_of >= 0) & vis
-        broke = alive & (rng_trk.uniform(size=P) < p_break)
-        cont = alive & ~broke
-        track_of[~cont] = -1
-        free = int(o["max_features"]) - int(cont.sum())
-        cand = np.flatnonzero(vis & ~cont & ~broke)
-        if free > 0 and cand.size:
-            new = rng_trk.choice(cand, size=min(free, cand.size), replace=False)
-            track_of[new] = next_id + np.arange(new.size)
-            next_id += new.size
-        seen = np.flatnonzero(track_of >= 0)
-        seen = seen[np.argsort(track_of[seen])]
-        frames.append(np.full(seen.size, j, np.int64))
-        tracks.append(track_of[seen])
-        pts.append(seen)
-        uvs.append(uv[seen])
-    frame, track, point = (np.concatenate(a) for a in (frames, tracks, pts))
-    uv_true = np.concatenate(uvs).reshape(-1, 2)
-    sigma = o["pixel_noise_px"] / intr[:2]
-    uv = uv_true + rng_obs.standard_normal(uv_true.shape) * sigma
-    n_out = int(round(o["outlier_fraction"] * frame.size))
-    outlier = np.zeros(frame.size, bool)
-    if n_out:
-        idx = rng_obs.choice(frame.size, size=n_out, replace=False)
-        px = rng_obs.uniform(size=(n_out, 2)) * np.array(size, dtype=np.float64)
-        uv[idx] = (px - intr[2:]) / intr[:2]
-        outlier[idx] = True
-    settings = {**o, "seed": seed, "intrinsics": intr.tolist(), "resolution": list(size)}
-    return FeatureTracks(frame, track, point, uv, uv_true, outlier, points, F, n_visible, settings)
-
 
 # ---------------------------------------------------------------------------
 # the prepared run
@@ -416,8 +102,8 @@ class SemiRealSequence:
     ``source.t0_ns``], ``cam_timestamps_ns`` (F,), ground truth at the frames
     (``body_poses`` (F, 7), ``cam_velocity``, ``cam_bias_acc``, ``cam_bias_gyro``
     (F, 3)), ``camera_poses`` (F, 7), the observations ``features`` (synthetic
-    :class:`FeatureTracks` or the file's, re-indexed to these frames), ``T_bc``,
-    ``gravity``."""
+    :class:`jaxvio.runs.semireal_features.FeatureTracks` or the file's, re-indexed to
+    these frames), ``T_bc``, ``gravity``."""
 
     source: Sequence
     cam_timestamps_ns: np.ndarray
@@ -515,26 +201,27 @@ def prepare(seq: Sequence, *, seed: int = 0, duration: float | None = None, star
     the estimator has no zero-velocity detection and cannot triangulate without
     translation, so it is IMU-only until the camera moves).  ``duration``: seconds
     from the first frame of the run.  ``feature_options`` go to
-    :func:`synthesize_features` (``ValueError`` if the sequence has its own features).
+    :func:`jaxvio.runs.semireal_features.synthesize_features` (``ValueError`` if the
+    sequence has its own features).
     """
     if not isinstance(seq, Sequence):
         raise ValueError(f"seq must be a jaxvio.datasets.sequence.Sequence (load_sequence), got {type(seq).__name__}")
     if seq.features is not None and feature_options:
         raise ValueError(f"{seq.path} has its own features (features/data.csv); feature options "
                          f"{sorted(feature_options)} do not apply")
-    all_stamps, info = frame_times(seq, rate_hz=rate_hz, max_gt_gap=max_gt_gap)
+    all_stamps, info = _frames.frame_times(seq, rate_hz=rate_hz, max_gt_gap=max_gt_gap)
     t_all = (all_stamps - np.int64(seq.t0_ns)).astype(np.float64) / 1e9
-    poses, v, ba, bg, v_src, b_src = _ground_truth_at(seq, t_all)
+    poses, v, ba, bg, v_src, b_src = _frames._ground_truth_at(seq, t_all)
     keep = _select(all_stamps, t_all, np.linalg.norm(v, axis=1), start, duration, seq.path)
     stamps, t, poses, v, ba, bg = (a[keep] for a in (all_stamps, t_all, poses, v, ba, bg))
     info = {**info, "start": start if isinstance(start, str) else float(start), "t_first": float(t[0]),
             "t_last": float(t[-1]), "duration": None if duration is None else float(duration)}
-    cams = camera_poses(poses, seq.T_bc)
+    cams = pose.camera_from_body(poses, seq.T_bc)  # T_wc = T_wb · T_bc
     if seq.features is not None:
         feats, synthetic = _file_features(seq, stamps), False
     else:
         c = seq.camera
-        feats = synthesize_features(cams, c.intrinsics, c.resolution, seed=seed, **feature_options)
+        feats = _features.synthesize_features(cams, c.intrinsics, c.resolution, seed=seed, **feature_options)
         synthetic = True
     return SemiRealSequence(seq, stamps, t, poses, cams, v, ba, bg, feats, synthetic, v_src, b_src, info)
 

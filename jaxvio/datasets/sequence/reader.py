@@ -1,69 +1,17 @@
-"""Visual-inertial sequences on disk: the EuRoC ASL folder layout plus jaxvio's feature file.
-
-Layout (``write_sequence`` writes it, ``load_sequence`` reads it)::
-
-    FOLDER/mav0/imu0/data.csv       #timestamp [ns], w_RS_S xyz [rad/s], a_RS_S xyz [m/s²]
-    FOLDER/mav0/imu0/sensor.yaml    rate_hz, T_BS (identity: the IMU is the body frame),
-                                    the four noise densities (continuous time)
-    FOLDER/mav0/state_groundtruth_estimate0/data.csv
-                                    #timestamp, p_RS_R xyz, q_RS wxyz, v_RS_R xyz,
-                                    b_w_RS_S xyz (gyro bias), b_a_RS_S xyz (accel. bias)
-    FOLDER/mav0/cam0/sensor.yaml    T_BS = T_bc (camera in body), rate_hz, resolution,
-                                    intrinsics fu, fv, cu, cv
-    FOLDER/mav0/cam0/data.csv       #timestamp [ns], filename   (the frame times)
-    FOLDER/mav0/features/data.csv   jaxvio extension, optional:
-                                    #timestamp [ns], landmark_id, u, v
-    FOLDER/mav0/jaxvio.yaml         jaxvio extension, optional: ``gravity`` g_w and what
-                                    generated the sequence
-
-Everything but the two jaxvio files is EuRoC's own format, so a downloaded EuRoC
-sequence (``V1_01_easy/mav0/...``) loads as it is; its images are not read, and
-``write_sequence`` writes none (``cam0/data.csv`` names ``<timestamp>.png`` files
-as EuRoC does, but ``cam0/data/`` is absent).
-
-Features (``mav0/features/data.csv``): one row per observation, sorted by frame; the
-timestamp is the frame's ``cam0`` stamp, ``landmark_id`` a non-negative integer
-(one id per feature track; a new id starts a new track), ``u, v`` the observation
-on the **normalized image plane** ``(x/z, y/z)`` of the camera frame, i.e. after
-undistortion, not in pixels.
-
-A flat folder works too, as in ``shared/data/euroc`` (``V1_02_segment/``,
-``V1_01_easy/``): ``imu0.csv`` and a ground-truth file, found in this order:
-``gt0.csv``, ``data.csv``, ``groundtruth*.csv`` (ASL columns, 17 or 8), then
-``groundtruth*.txt`` / ``*.tum`` (TUM, pose only), or named by ``groundtruth=``.
-Its sensors (``imu0_sensor.yaml``, ``cam0_sensor.yaml``) come from ``sensors=``,
-default the EuRoC calibration shipped in ``jaxvio/data/euroc/sensors``.  A flat
-folder has no frame times and no features (``Sequence.cam_timestamps_ns`` and
-``Sequence.features`` are ``None``).
-
-Time base: every ``t`` is seconds since the first IMU stamp (``Sequence.t0_ns``),
-computed from the integer nanoseconds (``jaxvio.datasets.euroc``).
-
-Errors: a missing folder or file raises ``FileNotFoundError`` naming the path and
-what was expected there; a malformed CSV the reader's ``ValueError`` with file and
-line.
-"""
+"""Reading a sequence folder (:func:`load_sequence`), the layout of :mod:`jaxvio.datasets.sequence`."""
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from . import euroc
+from .. import euroc
+from ..euroc.text import PathLike, _no_rows, _parse_int, _read_lines, _read_table, _read_text, _rows, _timestamps
 
-__all__ = ["Features", "Sequence", "load_sequence", "write_sequence", "read_features", "read_frame_times"]
-
-PathLike = str | os.PathLike
 SHIPPED_SENSORS = euroc.DATA_DIR / "sensors"
 _GT_CSV_NAMES = ("gt0.csv", "data.csv")
-
-
-# ---------------------------------------------------------------------------
-# results
-# ---------------------------------------------------------------------------
 
 
 @dataclass(frozen=True)
@@ -89,7 +37,7 @@ class Features:
 
 @dataclass(frozen=True)
 class Sequence:
-    """A loaded sequence (see the module docstring for the files).
+    """A loaded sequence (the files: :mod:`jaxvio.datasets.sequence`).
 
     ``imu`` (:class:`~jaxvio.datasets.euroc.ImuData`) and ``groundtruth``
     (:class:`~jaxvio.datasets.euroc.GroundTruth`; ``v`` and the biases are ``None``
@@ -135,35 +83,20 @@ class Sequence:
         return Path(self.path).name
 
 
-# ---------------------------------------------------------------------------
-# readers of the two files euroc.py has no reader for
-# ---------------------------------------------------------------------------
-
-
 def read_frame_times(path: PathLike) -> np.ndarray:
     """Frame stamps (F,) int64 of a ``cam0/data.csv`` (``#timestamp [ns], filename``;
     the filename column is optional and ignored).  Stamps must strictly increase."""
     path = str(path)
     stamps, linenos = [], []
-    seen_content = False
-    lines = euroc._read_lines(path)
-    for lineno, line in enumerate(lines, start=1):
-        s = line.strip(" \t")
-        if not s or s.startswith("#"):
-            continue
-        toks = euroc._split_fields(s, ",")
-        if not seen_content:
-            seen_content = True
-            if euroc._looks_like_header(toks[0]):
-                continue
+    lines = _read_lines(path)
+    for lineno, _, toks in _rows(lines, ","):
         if len(toks) > 2:
             raise ValueError(f"{path}:{lineno}: expected 'timestamp [ns], filename', got {len(toks)} columns")
-        stamps.append(euroc._parse_int(toks[0], path, lineno))
+        stamps.append(_parse_int(toks[0], path, lineno))
         linenos.append(lineno)
     if not stamps:
-        raise ValueError(f"{path}:{max(len(lines), 1)}: no frame rows (the file ends at line {len(lines)} with only "
-                         "comments, blank lines or a header)")
-    ts, _, _ = euroc._timestamps(stamps, path, linenos, None, True)
+        raise _no_rows(path, lines, "frame")
+    ts, _, _ = _timestamps(stamps, path, linenos, None, True)
     return ts
 
 
@@ -176,7 +109,7 @@ def read_features(path: PathLike, cam_timestamps_ns: np.ndarray) -> Features:
     result is sorted by frame (stable: the file's order within a frame).
     """
     path = str(path)
-    firsts, x, linenos, _ = euroc._read_table(path, (4,), ",", True)
+    firsts, x, linenos, _ = _read_table(path, (4,), ",", True)
     ts = np.asarray(firsts, dtype=np.int64)
     cams = np.asarray(cam_timestamps_ns, dtype=np.int64)
     frame = np.searchsorted(cams, ts)
@@ -200,11 +133,6 @@ def read_features(path: PathLike, cam_timestamps_ns: np.ndarray) -> Features:
         raise ValueError(f"{path}:{max(rows)}: landmark {dup[1]} appears twice at timestamp {cams[dup[0]]} "
                          f"(also on line {min(rows)}); give one observation per landmark and frame")
     return Features(ts, frame.astype(np.int64), ids, np.ascontiguousarray(uv), path)
-
-
-# ---------------------------------------------------------------------------
-# load
-# ---------------------------------------------------------------------------
 
 
 def _need(path: Path, what: str) -> Path:
@@ -255,11 +183,11 @@ def _find_flat_groundtruth(folder: Path) -> Path:
 def _read_meta(path: Path) -> dict:
     if not path.is_file():
         return {}
-    return euroc.parse_yaml(euroc._read_text(path), str(path))
+    return euroc.parse_yaml(_read_text(path), str(path))
 
 
 def _gravity(meta: dict, path: Path) -> np.ndarray:
-    from ..imu import G_W
+    from ...imu import G_W
 
     g = meta.get("gravity")
     if g is None:
@@ -272,7 +200,7 @@ def _gravity(meta: dict, path: Path) -> np.ndarray:
 
 def load_sequence(path: PathLike, *, sensors: PathLike | None = None, groundtruth: PathLike | None = None) -> Sequence:
     """Load a sequence folder: the ASL layout (``path/mav0/...`` or ``path`` being the
-    ``mav0`` folder) or a flat folder with ``imu0.csv`` (module docstring).
+    ``mav0`` folder) or a flat folder with ``imu0.csv`` (:mod:`jaxvio.datasets.sequence`).
 
     ``sensors``: a folder with ``imu0_sensor.yaml`` and ``cam0_sensor.yaml`` that
     replaces the sequence's own sensor files (for a flat folder the default is
@@ -341,120 +269,3 @@ def load_sequence(path: PathLike, *, sensors: PathLike | None = None, groundtrut
     T_bc[3:] /= np.linalg.norm(T_bc[3:])  # ASL's 4x4 rotations are orthonormal to ~1e-9 only
     return Sequence(imu=imu, groundtruth=gt, cam_timestamps_ns=cam_ts, features=feats, T_bc=T_bc, noise=noise,
                     gravity=_gravity(meta, meta_path), camera=camera, path=str(root), layout=layout, meta=meta)
-
-
-# ---------------------------------------------------------------------------
-# write
-# ---------------------------------------------------------------------------
-
-
-def _fmt(x) -> str:
-    return repr(float(x))  # shortest decimal string that reads back to the same float64
-
-
-def _csv(path: Path, header: str, stamps: np.ndarray, cols: np.ndarray) -> None:
-    """``header``, then one row ``stamp,col,col,...`` per stamp (values exact, :func:`_fmt`)."""
-    with open(_mkparent(path), "w", encoding="utf-8", newline="\n") as f:
-        f.write(header + "\n")
-        for s, row in zip(stamps, cols):
-            f.write(f"{int(s)}," + ",".join(_fmt(v) for v in row) + "\n")
-
-
-def _yaml_list(values, per_line: int = 4, indent: int = 9) -> str:
-    vals = [_fmt(v) for v in values]
-    lines = [", ".join(vals[i: i + per_line]) for i in range(0, len(vals), per_line)]
-    return "[" + (",\n" + " " * indent).join(lines) + "]"
-
-
-def _matrix_yaml(T: np.ndarray) -> str:
-    return f"T_BS:\n  cols: 4\n  rows: 4\n  data: {_yaml_list(T.reshape(-1))}\n"
-
-
-def _pose_matrix(T: np.ndarray) -> np.ndarray:
-    from ..lie import so3
-
-    M = np.eye(4)
-    M[:3, :3] = np.asarray(so3.to_matrix(np.asarray(T[3:], dtype=np.float64)))
-    M[:3, 3] = T[:3]
-    return M
-
-
-def _mkparent(path: Path) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    return path
-
-
-def _write_text(path: Path, text: str) -> None:
-    with open(_mkparent(path), "w", encoding="utf-8", newline="\n") as f:
-        f.write(text)
-
-
-def write_sequence(folder: PathLike, sim_seq, *, t0_ns: int = 0) -> Path:
-    """Write a :class:`jaxvio.sim.SimSequence` as an ASL folder (module docstring).
-
-    Stamps are ``t0_ns + round(t · 10⁹)`` ns; values are written with the shortest
-    decimal that reads back to the same float64.  The ground truth is the simulator's
-    at IMU rate (true biases included); ``features/data.csv`` holds the noisy
-    observations; ``jaxvio.yaml`` gravity and the simulation settings.  Existing files
-    of the layout are overwritten.  Returns the ``mav0`` folder.
-    """
-    from ..sim import SimSequence
-
-    if not isinstance(sim_seq, SimSequence):
-        raise ValueError(f"sim_seq must be a jaxvio.sim.SimSequence, got {type(sim_seq).__name__}")
-    if isinstance(t0_ns, bool) or int(t0_ns) != t0_ns or t0_ns < 0:
-        raise ValueError(f"t0_ns must be a non-negative integer number of nanoseconds, got {t0_ns!r}")
-    root = Path(folder)
-    if root.exists() and not root.is_dir():
-        raise ValueError(f"folder {root} exists and is not a folder")
-    mav0 = root / "mav0"
-    s = sim_seq
-
-    def stamps(t):
-        return np.int64(t0_ns) + np.round(np.asarray(t, dtype=np.float64) * 1e9).astype(np.int64)
-
-    ts_imu, ts_cam = stamps(s.t_imu), stamps(s.t_cam)
-    _csv(mav0 / "imu0" / "data.csv",
-         "#timestamp [ns],w_RS_S_x [rad s^-1],w_RS_S_y [rad s^-1],w_RS_S_z [rad s^-1],"
-         "a_RS_S_x [m s^-2],a_RS_S_y [m s^-2],a_RS_S_z [m s^-2]", ts_imu, np.concatenate([s.gyro, s.acc], axis=1))
-    _write_text(mav0 / "imu0" / "sensor.yaml",
-                "%YAML:1.0\n# written by jaxvio.datasets.sequence.write_sequence (jaxvio.sim)\nsensor_type: imu\n"
-                "comment: simulated IMU (jaxvio.sim)\n\n# Sensor extrinsics wrt. the body-frame.\n"
-                + _matrix_yaml(np.eye(4)) + f"rate_hz: {_fmt(s.imu_rate)}\n\n"
-                "# inertial sensor noise model parameters (continuous time)\n"
-                f"gyroscope_noise_density: {_fmt(s.gyro_noise_density)}     # [ rad / s / sqrt(Hz) ]\n"
-                f"gyroscope_random_walk: {_fmt(s.gyro_random_walk)}       # [ rad / s^2 / sqrt(Hz) ]\n"
-                f"accelerometer_noise_density: {_fmt(s.acc_noise_density)}  # [ m / s^2 / sqrt(Hz) ]\n"
-                f"accelerometer_random_walk: {_fmt(s.acc_random_walk)}    # [ m / s^3 / sqrt(Hz) ]\n")
-    gt_cols = np.concatenate([s.p, s.q, s.v, s.bias_gyro, s.bias_acc], axis=1)
-    _csv(mav0 / "state_groundtruth_estimate0" / "data.csv",
-         "#timestamp, p_RS_R_x [m], p_RS_R_y [m], p_RS_R_z [m], q_RS_w [], q_RS_x [], q_RS_y [], q_RS_z [], "
-         "v_RS_R_x [m s^-1], v_RS_R_y [m s^-1], v_RS_R_z [m s^-1], b_w_RS_S_x [rad s^-1], b_w_RS_S_y [rad s^-1], "
-         "b_w_RS_S_z [rad s^-1], b_a_RS_S_x [m s^-2], b_a_RS_S_y [m s^-2], b_a_RS_S_z [m s^-2]", ts_imu, gt_cols)
-    _write_text(mav0 / "cam0" / "sensor.yaml",
-                "%YAML:1.0\n# written by jaxvio.datasets.sequence.write_sequence (jaxvio.sim)\nsensor_type: camera\n"
-                "comment: simulated pinhole camera (jaxvio.sim)\n\n# Sensor extrinsics wrt. the body-frame.\n"
-                + _matrix_yaml(_pose_matrix(np.asarray(s.T_bc))) + f"\nrate_hz: {_fmt(s.camera_rate)}\n"
-                f"resolution: [{s.width}, {s.height}]\ncamera_model: pinhole\n"
-                f"intrinsics: {_yaml_list([s.focal, s.focal, s.cx, s.cy])} #fu, fv, cu, cv\n"
-                "distortion_model: radial-tangential\ndistortion_coefficients: [0.0, 0.0, 0.0, 0.0]\n")
-    with open(_mkparent(mav0 / "cam0" / "data.csv"), "w", encoding="utf-8", newline="\n") as f:
-        f.write("#timestamp [ns],filename\n")
-        for st in ts_cam:
-            f.write(f"{int(st)},{int(st)}.png\n")
-    feat = np.column_stack([s.obs_landmark.astype(np.float64), s.obs_uv])
-    with open(_mkparent(mav0 / "features" / "data.csv"), "w", encoding="utf-8", newline="\n") as f:
-        f.write("#timestamp [ns], landmark_id, u, v\n")
-        for fr, row in zip(s.obs_frame, feat):
-            f.write(f"{int(ts_cam[fr])},{int(row[0])},{_fmt(row[1])},{_fmt(row[2])}\n")
-    g = ", ".join(_fmt(v) for v in np.asarray(s.gravity))
-    seed = "null" if s.seed is None else str(int(s.seed))
-    _write_text(mav0 / "jaxvio.yaml",
-                "%YAML:1.0\n# jaxvio extension of the EuRoC layout\n"
-                f"gravity: [{g}]  # g_w [m/s^2], world z up\n"
-                "generator: jaxvio.sim.simulate\n"
-                f"scenario: {s.scenario}\nduration: {_fmt(s.duration)}\nseed: {seed}\n"
-                f"imu_noise: {'true' if s.imu_noise else 'false'}\n"
-                f"pixel_noise_px: {_fmt(s.pixel_noise_px)}  # features/data.csv: noise on u, v is pixel_noise_px / fu\n"
-                f"n_landmarks: {int(s.landmarks.shape[0])}\n")
-    return mav0
