@@ -255,7 +255,7 @@ def test_batch_in_chunks_and_under_jit(monkeypatch):
     counts = np.array([11, 4, 11, 2, 9, 11, 6])
     noise = NOISES["continuous"]
     whole = imu.preintegrate_batch(t, acc, gyr, b_a, b_g, noise, counts=counts)
-    monkeypatch.setattr(imu.batch, "_CHUNK", 3)  # chunks of 3, 3 and 1 (+2 repeated) segments
+    monkeypatch.setattr(imu.batch, "SEGMENT_CHUNK", 3)  # chunks of 3, 3 and 1 (+2 repeated) segments
     chunked = imu.preintegrate_batch(t, acc, gyr, b_a, b_g, noise, counts=counts)
     jitted = jax.jit(lambda *a: imu.preintegrate_batch(*a, noise, counts=jnp.asarray(counts)))(t, acc, gyr, b_a, b_g)
     for f in _FIELDS:

@@ -56,7 +56,7 @@ def preintegrate_masked(t, acc, gyr, count, b_a, b_g, noise: ImuNoise, *, jacobi
 #: Segments per chunk in :func:`preintegrate_batch`: a chunk's working set (some hundred
 #: 3×3 blocks of 8·128 bytes) stays in the CPU's L2 cache.  1024 segments in one piece
 #: were 1.7× slower, 32-64 per chunk lose to the per-kernel overhead (measured).
-_CHUNK = 128
+SEGMENT_CHUNK = 128
 
 
 @partial(jax.jit, static_argnames=("S", "method", "propagation", "sample_period", "ragged"))
@@ -154,7 +154,7 @@ def preintegrate_batch(t, acc, gyr, b_a, b_g, noise: ImuNoise, *, counts=None, j
     _check_gaps_batch(t, counts, max_gap, on_gap)
     S, n = t.shape
     ragged = counts is not None
-    C = min(S, _CHUNK)
+    C = min(S, SEGMENT_CHUNK)
     chunks = [_chunked(x, C) for x in (t, acc, gyr, b_a, b_g, counts if ragged else np.zeros(S, np.int64))]
     out = _preintegrate_batch_core(*chunks[:5], noise, chunks[5], S=S, method=jacobian, propagation=propagation,
                                    sample_period=sample_period, ragged=ragged)
