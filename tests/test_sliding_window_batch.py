@@ -12,8 +12,8 @@ projected from it, so the estimator's solves never leave it, and every prior is 
 there.
 
 The batch problem is assembled here, independently of the window's code: each factor's
-Jacobian by ``jax.jacfwd`` of its public residual (:func:`jaxvio.imu.residual`,
-:func:`jaxvio.vision.residual`) through the tangent retraction, ``H = Σ JᵀJ`` in numpy,
+Jacobian by ``jax.jacfwd`` of its public residual (:func:`jaxvio.factors.imu.residual`,
+:func:`jaxvio.factors.vision.residual`) through the tangent retraction, ``H = Σ JᵀJ`` in numpy,
 and every variable outside the final window (older frames, dropped frames, every landmark)
 eliminated by a dense solve.  Its factor set is the set of factors that went into the
 window's priors or its final solve, read from the inputs the estimator exposes

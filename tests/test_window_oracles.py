@@ -2,7 +2,7 @@
 none of the window's own code.
 
 Everything the oracles need is written here, from the public per-factor residuals
-(:func:`jaxvio.imu.residual`, :func:`jaxvio.vision.residual`, the prior's
+(:func:`jaxvio.factors.imu.residual`, :func:`jaxvio.factors.vision.residual`, the prior's
 ``r₀ + J₀ (x ⊟ x_lin)`` with ``⊟`` from ``so3.log``), the retraction of the conventions
 (:func:`jaxvio.lie.pose.plus`: ``p + δp``, ``q ⊗ Exp(δθ)``, additive speed-bias and inverse
 depth), the kernel's ``ρ`` alone (its ``ρ'`` and ``ρ''`` taken here with ``jax.grad``),
