@@ -256,7 +256,7 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Run the benchmark NAME (the module jaxvio.bench.NAME) with its own options;\n"
                                    "jaxvio bench NAME --help lists them. The peers (GTSAM, scipy's MINPACK) run\n"
                                    'when installed: pip install "jaxvio[bench]".',
-                       epilog="benchmarks:\n" + "\n".join(f"  {n:8s}{d}" for n, d in BENCHMARKS.items()))
+                       epilog="benchmarks:\n" + "\n".join(f"  {n:12s}{d}" for n, d in BENCHMARKS.items()))
     b.add_argument("which", metavar="NAME", choices=list(BENCHMARKS), help=f"one of {', '.join(BENCHMARKS)}")
     b.add_argument("options", nargs=argparse.REMAINDER, help="the benchmark's own options")
     b.set_defaults(func=_bench)

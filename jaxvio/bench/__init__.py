@@ -16,4 +16,8 @@ BENCHMARKS = {
     "bal": "bundle adjustment of the shipped BAL problems, jaxvio against GTSAM",
     "nist": "the 27 NIST StRD problems: every solver and damping strategy against MINPACK (scipy)",
     "curve": "the curve-fitting homework, every solver against MINPACK (scipy), compile time apart",
+    "seeds": "accuracy of the VIO over noise seeds of the standard sequence (one by one, or batched in one call)",
+    "outliers": "gross visual outliers: each robust kernel with and without the reprojection and chi-square gates",
+    "euroc": "semi-real VIO on EuRoC (real IMU, synthetic features) and where IMU and ground truth disagree",
+    "portability": "NIST LREs under older instruction sets and other LAPACK kernels (another CPU's rounding)",
 }

@@ -1,0 +1,92 @@
+"""Gross visual outliers: what the robust kernels and the reprojection gate each do.
+
+    jaxvio bench outliers [--duration 20] [--fractions 0 0.1 0.2 0.3] [--seed 0]
+                          [--kernels cauchy huber l2] [--gates on off chi2]
+
+(``python scripts/outlier_study.py`` is the same entry point.)
+
+The standard simulated sequence (``jaxvio.sim.simulate``, default noise) with a
+fraction of its visual observations replaced by points drawn uniformly over the
+image (``outlier_fraction``; the same seed, so the clean observations and the IMU are
+identical across fractions).  The estimator (``jaxvio.runs.vio_run.run_frames``, default
+``WindowConfig`` otherwise) runs with each kernel on the visual factors — Cauchy
+(c = 1, the default), Huber (c = 1), plain L2; c in whitened units, 1 = 1.5 px — and
+with the reprojection gate on (``max_reprojection`` = 3 px, the default: it screens
+triangulation and drops landmarks whose mean reprojection error exceeds it after each
+solve) or off (``max_reprojection = inf``: the kernel alone), or on with the
+per-observation chi-square test (``chi2``: ``outlier_chi2 = 5.99``, the 95 % quantile of
+chi²(2): single observations above it leave their track after each solve, and
+triangulation drops its worst view while one fails the 3 px gate).  Each run prints one
+Markdown row as it finishes; at the end a table of the online ATE RMSE (4-DoF
+alignment) per kernel and gate, with the ratio to that configuration's clean run.
+Each run takes ~1 minute (2-core CPU); the full grid is 24 runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import time
+
+import numpy as np
+
+from .. import sim
+from ..runs import vio_run as runs
+from ..solver import robust
+from ..vio.estimator import WindowConfig
+
+KERNELS = {"cauchy": robust.Cauchy(1.0), "huber": robust.Huber(1.0), "l2": robust.L2()}
+CHI2_95 = 5.99  # 95 % quantile of chi-square with 2 degrees of freedom
+GATES = {"on": dict(), "off": dict(max_reprojection=np.inf), "chi2": dict(outlier_chi2=CHI2_95)}
+
+
+def run_one(seq, kernel: str, gate: str, base: WindowConfig = WindowConfig(), gates=GATES) -> dict:
+    """One estimator run over every camera frame of ``seq``; returns the row's numbers."""
+    cfg = dataclasses.replace(base, kernel=KERNELS[kernel], **gates[gate])
+    t0 = time.perf_counter()
+    r = runs.run_frames(seq, list(range(len(seq.t_cam))), cfg)
+    est = r["estimator"]
+    summary = est.solve_summary()
+    return dict(ate=r["ate_4dof"].rmse, ate_max=r["ate_4dof"].max, removed=est.diagnostics.landmarks_removed,
+                rejected=est.diagnostics.observations_rejected,
+                failed=summary["failed"], finite=bool(np.all(np.isfinite(r["estimate"]))),
+                wall=time.perf_counter() - t0)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(prog="jaxvio bench outliers", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--duration", type=float, default=20.0)
+    ap.add_argument("--fractions", type=float, nargs="+", default=[0.0, 0.1, 0.2, 0.3])
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--chi2", type=float, default=CHI2_95, help="threshold of the chi2 gate (default 5.99)")
+    ap.add_argument("--kernels", nargs="+", default=list(KERNELS), choices=list(KERNELS))
+    ap.add_argument("--gates", nargs="+", default=["on", "off"], choices=list(GATES))
+    a = ap.parse_args(argv)
+    gates = {**GATES, "chi2": dict(outlier_chi2=a.chi2)}
+    print(f"standard sequence, {a.duration:g} s, seed {a.seed}; outliers uniform over the image\n")
+    print("| outliers | kernel | gate | ATE 4-DoF RMSE [m] | ATE max [m] | landmarks removed | observations "
+          "rejected | failed solves | wall [s] |")
+    print("|---:|---|---|---:|---:|---:|---:|---:|---:|")
+    res = {}
+    for f in a.fractions:
+        seq = sim.simulate(duration=a.duration, seed=a.seed, outlier_fraction=f)
+        for k in a.kernels:
+            for g in a.gates:
+                r = run_one(seq, k, g, gates=gates)
+                res[(f, k, g)] = r
+                ate = f"{r['ate']:.4f}" if r["finite"] else "non-finite"
+                print(f"| {100 * f:.0f} % | {k} | {g} | {ate} | {r['ate_max']:.4f} | {r['removed']} | "
+                      f"{r['rejected']} | {r['failed']} | {r['wall']:.0f} |", flush=True)
+    print("\nATE 4-DoF RMSE [m] (ratio to the same configuration without outliers)\n")
+    print("| kernel | gate | " + " | ".join(f"{100 * f:.0f} %" for f in a.fractions) + " |")
+    print("|---|---|" + "---:|" * len(a.fractions))
+    for k in a.kernels:
+        for g in a.gates:
+            clean = res.get((0.0, k, g), {}).get("ate")
+            cells = []
+            for f in a.fractions:
+                ate = res[(f, k, g)]["ate"]
+                cells.append(f"{ate:.3f}" + (f" ({ate / clean:.1f}x)" if clean and f > 0 else ""))
+            print(f"| {k} | {g} | " + " | ".join(cells) + " |")
+
