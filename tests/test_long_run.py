@@ -10,10 +10,11 @@ the test checks, to the end:
   preintegration (one program per segment-length bucket);
 * internal buffers keep their size: per-slot arrays, IMU segments, the landmark map
   (``slot_of`` at most ``max_landmarks``), the prior; JAX holds no more live arrays;
-* memory: Python allocations (``tracemalloc``) grow by less than 2 kB per frame —
-  what the per-frame *outputs* take (``online`` and ``final`` estimates, one status,
-  iteration count, time and cost pair per solve), which are the estimator's result
-  and are meant to grow; the resident set size grows by less than 64 MB;
+* memory: Python allocations (``tracemalloc``) grow by less than 2 kB per frame plus
+  the online estimate's covariance (1.8 kB) — what the per-frame *outputs* take
+  (``online`` and ``final`` estimates, one status, iteration count, time and cost pair
+  per solve), which are the estimator's result and are meant to grow; the resident set
+  size grows by less than 64 MB;
 * the state stays finite and the online estimate on track;
 * the same run through the compiled step (``jaxvio.vio.estimator.scan``, 100 frames per
   chunk): one program, the resident set and JAX's live arrays flat after the warm-up,
@@ -137,7 +138,9 @@ def test_ten_minutes_without_recompilation_or_memory_growth():
     assert compilation_counts() == compiled
     assert _buffers(est) == buffers and len(est.landmarks.slot_of) <= CFG.max_landmarks
     assert len(jax.live_arrays()) <= live + 5, (len(jax.live_arrays()), live)
-    assert py_growth < 2048 * frames, (py_growth / frames, "bytes per frame")
+    # the outputs' bytes: 2 kB for the estimate and the records, plus the estimate's 15 x 15 covariance
+    output_bytes = 2048 + est.online[-1].covariance.nbytes
+    assert py_growth < output_bytes * frames, (py_growth / frames, "bytes per frame")
     rss_end = _rss_bytes()
     if rss is not None and rss_end is not None:
         assert rss_end - rss < 64 * 2**20, ((rss_end - rss) / 2**20, "MB")

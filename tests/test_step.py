@@ -30,6 +30,10 @@ def _assert_same_run(est, out, counters):
     np.testing.assert_allclose(out["cost"], pf["cost"], rtol=1e-6, atol=1e-12)  # (the first costs are ~1e-21)
     np.testing.assert_allclose(out["pose"], np.array([f.pose for f in est.online[1:]]), atol=1e-6)
     np.testing.assert_allclose(out["speed_bias"], np.array([f.speed_bias for f in est.online[1:]]), atol=1e-5)
+    cov = np.array([f.covariance for f in est.online[1:]])
+    assert np.all(np.isfinite(cov))
+    scale = np.abs(cov).max(axis=(1, 2))
+    assert (np.abs(np.asarray(out["covariance"]) - cov).max(axis=(1, 2)) / scale).max() < 1e-4  # relative, per frame
     t_final, pose_final = out["final"][0], out["final"][1]
     left = ~np.isnan(t_final)
     np.testing.assert_allclose(t_final[left], [f.t for f in est.final])

@@ -17,6 +17,7 @@ BENCHMARKS = {
     "nist": "the 27 NIST StRD problems: every solver and damping strategy against MINPACK (scipy)",
     "curve": "the curve-fitting homework, every solver against MINPACK (scipy), compile time apart",
     "seeds": "accuracy of the VIO over noise seeds of the standard sequence (one by one, or batched in one call)",
+    "nees": "consistency of the VIO's covariance: NEES of position and orientation over Monte Carlo runs",
     "outliers": "gross visual outliers: each robust kernel with and without the reprojection and chi-square gates",
     "euroc": "semi-real VIO on EuRoC (real IMU, synthetic features) and where IMU and ground truth disagree",
     "portability": "NIST LREs under older instruction sets and other LAPACK kernels (another CPU's rounding)",

@@ -110,6 +110,8 @@ class LevenbergMarquardt:
                             failed=None, solves=jnp.int32(1), trace_mu=mu)
 
 
-def solve(problem, x0, data, tol: Tolerances, *, strategy: Strategy, max_iterations: int) -> Result:
+def solve(problem, x0, data, tol: Tolerances, *, strategy: Strategy, max_iterations: int,
+          keep_system: bool = False) -> Result:
     """:func:`.loop.solve` with the LM descent and damping ``strategy``."""
-    return loop.solve(problem, x0, data, tol, descent=LevenbergMarquardt(strategy), max_iterations=max_iterations)
+    return loop.solve(problem, x0, data, tol, descent=LevenbergMarquardt(strategy), max_iterations=max_iterations,
+                      keep_system=keep_system)

@@ -124,18 +124,20 @@ def advance(problem, descent, s: LoopState, p: Proposal, relinearize, tol: Toler
                      g_inf=g_inf, trace=trace)
 
 
-def _result(s: LoopState, initial_cost) -> Result:
+def _result(s: LoopState, initial_cost, keep_system: bool) -> Result:
     return Result(x=s.x, cost=s.cost, initial_cost=initial_cost, iterations=s.k, accepted_steps=s.accepted,
-                  linear_solves=s.solves, grad_inf=s.g_inf, status=s.status, trace=s.trace)
+                  linear_solves=s.solves, grad_inf=s.g_inf, status=s.status, trace=s.trace,
+                  system=s.system if keep_system else None)
 
 
 def _running(s: LoopState):
     return s.status == Status.RUNNING
 
 
-def solve(problem, x0, data, tol: Tolerances, *, descent, max_iterations: int) -> Result:
+def solve(problem, x0, data, tol: Tolerances, *, descent, max_iterations: int, keep_system: bool = False) -> Result:
     """Minimize ``problem``'s cost from ``x0`` with ``descent`` (un-jitted: usable inside
-    ``jit`` and ``vmap``).  Returns a :class:`.result.Result`."""
+    ``jit`` and ``vmap``).  Returns a :class:`.result.Result`, with the linearization at its
+    ``x`` in ``system`` when ``keep_system`` (e.g. for a covariance at the solution)."""
     # one jitted linearization for every call below: its jaxpr, traced once for the
     # shapes, is reused in the loop body (the window's takes ~0.6 s to trace)
     linearize = jax.jit(descent.linearization(problem))
@@ -145,7 +147,8 @@ def solve(problem, x0, data, tol: Tolerances, *, descent, max_iterations: int) -
         return system, cost, descent.derive(system)
 
     if getattr(problem, "linearize_trials", False) and descent.single_evaluation:
-        return _solve_linearizing_trials(problem, descent, x0, data, tol, linearize_and_derive, max_iterations)
+        return _solve_linearizing_trials(problem, descent, x0, data, tol, linearize_and_derive, max_iterations,
+                                         keep_system)
     system, cost = linearize(x0, data)
     state = start(problem, descent, x0, system, cost, tol, max_iterations)
 
@@ -160,10 +163,10 @@ def solve(problem, x0, data, tol: Tolerances, *, descent, max_iterations: int) -
 
         return advance(problem, descent, s, p, relinearize, tol, max_iterations)
 
-    return _result(jax.lax.while_loop(_running, body, state), cost)
+    return _result(jax.lax.while_loop(_running, body, state), cost, keep_system)
 
 
-def _solve_linearizing_trials(problem, descent, x0, data, tol, linearize_and_derive, max_iterations):
+def _solve_linearizing_trials(problem, descent, x0, data, tol, linearize_and_derive, max_iterations, keep_system):
     """The same iterations, rotated: the body linearizes the pending trial point (``x0``
     in the first pass), judges it, and proposes the next one without evaluating it."""
     zeros = lambda tree: jax.tree_util.tree_map(lambda a: jnp.zeros(a.shape, a.dtype), tree)  # noqa: E731
@@ -183,4 +186,4 @@ def _solve_linearizing_trials(problem, descent, x0, data, tol, linearize_and_der
         return s, p, jnp.asarray(False), jnp.where(first, cost, initial_cost)
 
     s, _, _, initial_cost = jax.lax.while_loop(lambda c: c[2] | _running(c[0]), body, init)
-    return _result(s, initial_cost)
+    return _result(s, initial_cost, keep_system)

@@ -94,7 +94,9 @@ class Trace:
 class Result:
     """Outcome of :func:`jaxvio.solver.least_squares`.
 
-    ``cost`` is ``½ Σ ρ(‖r_i‖²)`` at ``x`` (``½ Σ r²`` without a kernel).
+    ``cost`` is ``½ Σ ρ(‖r_i‖²)`` at ``x`` (``½ Σ r²`` without a kernel).  ``system`` is the
+    linear system of the last linearization at ``x`` (:mod:`jaxvio.solver.linear`) when the
+    loop was run with ``keep_system=True``, else None.
     """
 
     x: object
@@ -106,6 +108,7 @@ class Result:
     grad_inf: jnp.ndarray
     status: jnp.ndarray
     trace: Trace
+    system: object = None  # the linearization at x, where the solve was asked to keep it (keep_system)
 
     @property
     def message(self) -> str:

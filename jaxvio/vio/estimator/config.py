@@ -73,6 +73,9 @@ class WindowConfig:
     # the health monitor's thresholds after each solve (jaxvio.vio.estimator.health): IMU chi-square,
     # biases against the noise model, cost jumps, a turning estimate before a still image
     health: HealthConfig = HealthConfig()
+    # export each new frame's marginal covariance (15 x 15, jaxvio.vio.covariance) after its
+    # solve: a Cholesky solve per frame on the solve's last linearization
+    covariance: bool = True
 
     @property
     def frames(self) -> int:
@@ -109,6 +112,8 @@ def check_config(c: WindowConfig) -> None:
     if isinstance(c.ftol, bool) or not (isinstance(c.ftol, (int, float, np.floating)) and np.isfinite(c.ftol)
                                         and 0 <= c.ftol < 1):
         raise ValueError(f"WindowConfig.ftol must be a number in [0, 1), got {c.ftol!r}")
+    if not isinstance(c.covariance, bool):
+        raise ValueError(f"WindowConfig.covariance must be True or False, got {c.covariance!r}")
     if c.jacobians not in ("analytic", "autodiff"):
         raise ValueError(f"WindowConfig.jacobians must be 'analytic' or 'autodiff', got {c.jacobians!r}")
     if c.robust_mode not in _robust.MODES:

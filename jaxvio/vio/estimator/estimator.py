@@ -32,6 +32,7 @@ import numpy as np
 from ... import imu as _imu
 from .. import marginalization as _marginalization
 from .. import observability as _observability
+from ..covariance import covariance_from_system_jit
 from ...lie import pose as _pose
 from ... import validate as _validate
 from ..problem import Prior, WindowData, WindowProblem, WindowState
@@ -53,9 +54,16 @@ _IDENTITY_POSE = np.asarray(_pose.identity())  # [p, q] of an empty slot (numpy:
 
 @dataclasses.dataclass
 class FrameEstimate:
+    """A frame's estimate: time ``t``, ``pose (7,)``, ``speed_bias (9,)``; for an online
+    estimate its marginal ``covariance (15, 15)`` in the tangent ``[δp, δθ, δv, δb_a, δb_g]``
+    (:func:`jaxvio.vio.covariance.frame_covariance`; NaN where not positive definite or
+    after a failed solve, None when ``WindowConfig.covariance`` is off, for the first frame
+    and for the final estimates)."""
+
     t: float
     pose: np.ndarray
     speed_bias: np.ndarray
+    covariance: np.ndarray | None = None
 
 
 def _numpy(tree):
@@ -133,8 +141,8 @@ class SlidingWindowEstimator:
         self.landmarks.add(k, ids, uv)
         triangulate_pending(self.landmarks, self.n, self.camera_poses, self.cfg)
         self.imu.repropagate(self.sbs, self.n, self.cfg)
-        self._solve()
-        self.online.append(FrameEstimate(t, self.poses[k].copy(), self.sbs[k].copy()))
+        cov = self._solve()
+        self.online.append(FrameEstimate(t, self.poses[k].copy(), self.sbs[k].copy(), cov))
         full = self.n == self.F
         keyframe = full and is_keyframe(self.landmarks, self.F - 3, self.F - 2, self.cfg.keyframe_parallax)
         self.diagnostics.slides.append(self._slide(keyframe) if full else "")
@@ -176,6 +184,7 @@ class SlidingWindowEstimator:
         return 0 if self._health is None else int(self._health.flags)
 
     def _solve(self):
+        """Solve the window, gate, check its health; returns the newest frame's covariance."""
         data, left_out = _window_data(self)
         x0 = _numpy_state(self)
         self.last_solve_input, log = (x0, data), self.diagnostics
@@ -203,6 +212,11 @@ class SlidingWindowEstimator:
             log.landmarks_removed += removed
             log.observations_rejected += rejected
         log.active_landmarks.append(int(self.landmarks.active.sum()))
+        if not self.cfg.covariance:
+            return None
+        # a copy: np.asarray of a device array can be a view that keeps the device buffer alive
+        cov = np.array(covariance_from_system_jit(res.system, self.n - 1, data.frame_mask)[0])
+        return np.full_like(cov, np.nan) if failed else cov
 
     def _slide(self, keyframe: bool) -> str:
         """Slide the full window: marginalize the oldest frame when the second-newest is a

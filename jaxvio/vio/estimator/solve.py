@@ -34,9 +34,10 @@ def window_tolerances(gtol=1e-10, xtol=1e-10, ftol=1e-10, tau=None) -> Tolerance
 
 @partial(_xla_options.jit, static_argnames=("problem", "max_iterations"))
 def compiled_solve(problem: WindowProblem, x: WindowState, data: WindowData, max_iterations: int, tol: Tolerances):
-    """The compiled LM solve behind :func:`solve_window` (no input check)."""
+    """The compiled LM solve behind :func:`solve_window` (no input check); the result keeps
+    its last linearization (``Result.system``, for :mod:`jaxvio.vio.covariance`)."""
     return _lm.solve(problem, x, with_prior_gram(data), tol, strategy=_strategy("nielsen"),
-                     max_iterations=max_iterations)
+                     max_iterations=max_iterations, keep_system=True)
 
 
 def solve_window(problem: WindowProblem, x: WindowState, data: WindowData, max_iterations: int = 10,

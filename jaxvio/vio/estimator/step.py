@@ -33,10 +33,11 @@ import numpy as np
 
 from ... import imu as _imu
 from .. import marginalization as _marginalization
+from ..covariance import covariance_from_system
 from ...lie import pose as _pose
 from ..problem import Prior, WindowData, WindowProblem, WindowState
 from ...solver import xla_options as _xla_options
-from ...factors.state_layout import POSE_SIZE, SPEED_BIAS_DIM
+from ...factors.state_layout import FRAME_DIM, POSE_SIZE, SPEED_BIAS_DIM
 from ..triangulation import camera_from_body
 from . import health as _health
 from . import imu_buffers as _imu_buf
@@ -202,7 +203,9 @@ def _margin_second_new(spec, params, s):
 
 def step(spec: StepSpec, params: Params, s: StepState, fr: Frame):
     """One camera frame (module docstring).  Returns the new state and the frame's outputs:
-    the online estimate (``t``, ``pose``, ``speed_bias`` of the new frame after its solve),
+    the online estimate (``t``, ``pose``, ``speed_bias`` of the new frame after its solve,
+    its marginal ``covariance`` (15, 15) (:func:`jaxvio.vio.covariance.frame_covariance`, NaN
+    where not positive definite or not asked for by ``config.covariance``)),
     the solve's ``status``, ``iterations``, ``initial_cost``, ``cost``, the
     ``active_landmarks`` after the gates, ``keyframe`` (1 the oldest marginalized, 0 the
     second-newest dropped, −1 window not full), ``final``, the estimate of the frame
@@ -231,18 +234,23 @@ def step(spec: StepSpec, params: Params, s: StepState, fr: Frame):
     gated, removed, rejected = _slots.gate(solved, errors, act & data.obs_mask, data.obs_landmark, data.obs_frame,
                                           c)
     pick = partial(jax.tree_util.tree_map, lambda old, new: jnp.where(failed, old, new))
-    health, report = _health.window_assess(spec.problem, c.health, s.health, fr.t, pick(x0, res.x), data,
+    x = pick(x0, res.x)
+    health, report = _health.window_assess(spec.problem, c.health, s.health, fr.t, x, data,
                                            jnp.where(failed, res.initial_cost, res.cost), act, s.table.uv,
                                            s.table.seen, s.table.live, n, *_health.bias_noise(c, params.noise))
     table = pick(s.table, gated)
+    cov = jnp.full((FRAME_DIM,) * 2, jnp.nan)
+    if c.covariance:  # at the solve's x, from its last linearization; unknown after a failed solve
+        cov = jnp.where(failed, cov, covariance_from_system(res.system, k, data.frame_mask)[0])
     s = dataclasses.replace(s, poses=pick(s.poses, res.x.poses), sbs=pick(s.sbs, res.x.speed_bias), table=table,
                             health=health,
                             counters=_count(s, failed=failed.astype(jnp.int64),
                                             landmarks_removed=jnp.where(failed, 0, removed),
                                             observations_rejected=jnp.where(failed, 0, rejected),
                                             observations_truncated=left_out))
-    out = dict(t=fr.t, pose=s.poses[k], speed_bias=s.sbs[k], status=res.status, iterations=res.iterations,
-               initial_cost=res.initial_cost, cost=res.cost, active_landmarks=table.active.sum(),
+    out = dict(t=fr.t, pose=s.poses[k], speed_bias=s.sbs[k], covariance=cov, status=res.status,
+               iterations=res.iterations, initial_cost=res.initial_cost, cost=res.cost,
+               active_landmarks=table.active.sum(),
                health=report.pop("flags"), health_values=report)
 
     full = s.n == F
