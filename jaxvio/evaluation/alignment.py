@@ -34,19 +34,15 @@ import numpy as np
 from ..lie import so3
 from .. import validate as _validate
 
-__all__ = ["align_se3", "align_sim3", "align_4dof", "apply_transform"]
+__all__ = ["align", "align_se3", "align_sim3", "align_4dof", "apply_transform", "same_length"]
 
 # Relative size below which a singular value / horizontal spread counts as zero.
 _DEGENERATE = 1e-12
 
 
 # ---------------------------------------------------------------- input checking
-def _finite(a: np.ndarray, name: str) -> None:
-    if not np.all(np.isfinite(a)):
-        raise ValueError(f"{name} contains non-finite values (NaN or inf)")
-
-
-def _same_length(a: np.ndarray, b: np.ndarray, name_a: str, name_b: str) -> None:
+def same_length(a: np.ndarray, b: np.ndarray, name_a: str, name_b: str) -> None:
+    """``ValueError`` unless ``a`` and ``b`` have as many rows (estimate and reference)."""
     if a.shape[0] != b.shape[0]:
         raise ValueError(
             f"{name_b} has {b.shape[0]} rows but {name_a} has {a.shape[0]}; "
@@ -55,11 +51,12 @@ def _same_length(a: np.ndarray, b: np.ndarray, name_a: str, name_b: str) -> None
 
 
 # ------------------------------------------------------------------- alignment
-def _align(X, Y, mode: str, names=("X", "Y")) -> tuple[np.ndarray, np.ndarray, float]:
-    """``(R, t, s)`` of ``mode`` ``"se3"``, ``"sim3"`` or ``"4dof"`` (module docstring)."""
+def align(X, Y, mode: str, names=("X", "Y")) -> tuple[np.ndarray, np.ndarray, float]:
+    """``(R, t, s)`` of ``mode`` ``"se3"``, ``"sim3"`` or ``"4dof"`` (module docstring) taking
+    the points ``X`` onto ``Y`` (both ``(N, 3)``); ``names`` name them in errors."""
     X = _validate.as_float64_array(X, names[0], (None, 3))
     Y = _validate.as_float64_array(Y, names[1], (None, 3))
-    _same_length(X, Y, names[0], names[1])
+    same_length(X, Y, names[0], names[1])
     if X.shape[0] < 3:
         raise ValueError(f"{names[0]}: alignment needs at least 3 poses/points, got {X.shape[0]}")
     mx, my = X.mean(axis=0), Y.mean(axis=0)
@@ -107,12 +104,12 @@ def align_se3(X, Y) -> tuple[np.ndarray, np.ndarray, float]:
 
     ``X`` (estimate) and ``Y`` (reference) are ``(N, 3)`` with ``N ≥ 3``.
     """
-    return _align(X, Y, "se3")
+    return align(X, Y, "se3")
 
 
 def align_sim3(X, Y) -> tuple[np.ndarray, np.ndarray, float]:
     """Similarity alignment ``(R, t, s)`` minimizing ``Σ ‖y_i − (s R x_i + t)‖²`` (Umeyama)."""
-    return _align(X, Y, "sim3")
+    return align(X, Y, "sim3")
 
 
 def align_4dof(X, Y) -> tuple[np.ndarray, np.ndarray, float]:
@@ -123,7 +120,7 @@ def align_4dof(X, Y) -> tuple[np.ndarray, np.ndarray, float]:
     Roll and pitch are never changed: ``R`` is a rotation about world ``z``.
     Only positions are used, as in rpg_trajectory_evaluation's ``posyaw`` mode.
     """
-    return _align(X, Y, "4dof")
+    return align(X, Y, "4dof")
 
 
 def apply_transform(poses, R, t, s: float = 1.0) -> np.ndarray:
@@ -139,15 +136,15 @@ def apply_transform(poses, R, t, s: float = 1.0) -> np.ndarray:
         raise ValueError(f"R must have shape (3, 3), got {R.shape}")
     if t.shape != (3,):
         raise ValueError(f"t must have shape (3,), got {t.shape}")
-    _finite(R, "R")
-    _finite(t, "t")
+    _validate.as_float64_array(R, "R")
+    _validate.as_float64_array(t, "t")
     if not np.isfinite(s) or s <= 0:
         raise ValueError(f"s must be a finite positive scale, got {s}")
     if not np.allclose(R.T @ R, np.eye(3), atol=1e-9) or np.linalg.det(R) <= 0:
         raise ValueError("R must be a rotation matrix (orthonormal, det +1)")
     if a.shape[-1:] not in ((3,), (7,)) or a.ndim not in (1, 2):
         raise ValueError(f"poses must have shape (N, 7), (7,), (N, 3) or (3,), got {a.shape}")
-    _finite(a, "poses")
+    _validate.as_float64_array(a, "poses")
     out = a.copy()
     out[..., :3] = s * a[..., :3] @ R.T + t
     if a.shape[-1] == 7:

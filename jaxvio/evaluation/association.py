@@ -14,10 +14,11 @@ import numpy as np
 
 from .. import validate as _validate
 
-__all__ = ["associate"]
+__all__ = ["as_times", "associate", "nearest"]
 
 
-def _as_times(t, name: str, n: Optional[int] = None) -> np.ndarray:
+def as_times(t, name: str, n: Optional[int] = None) -> np.ndarray:
+    """``t`` as strictly increasing 1-D times (``n`` of them when given); ``ValueError`` names ``name``."""
     t = np.asarray(t)
     if t.ndim != 1:
         raise ValueError(f"{name} must be one-dimensional, got shape {t.shape}")
@@ -26,7 +27,7 @@ def _as_times(t, name: str, n: Optional[int] = None) -> np.ndarray:
     return _validate.monotonic(t, name)
 
 
-def _nearest(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+def nearest(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Index into sorted ``b`` of the nearest neighbour of each ``a`` (ties → earlier ``b``)."""
     if b.size == 1:
         return np.zeros(a.size, dtype=np.int64)
@@ -49,16 +50,16 @@ def associate(t_est, t_ref, max_dt: float = 0.01) -> tuple[np.ndarray, np.ndarra
     increasing).  For sequences at different rates this pairs each stamp of the
     slower one with its closest stamp of the faster one.
     """
-    te = _as_times(t_est, "t_est")
-    tr = _as_times(t_ref, "t_ref")
+    te = as_times(t_est, "t_est")
+    tr = as_times(t_ref, "t_ref")
     max_dt = float(max_dt)
     if not np.isfinite(max_dt) or max_dt < 0:
         raise ValueError(f"max_dt must be a finite non-negative number, got {max_dt}")
     if te.size == 0 or tr.size == 0:
         return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
 
-    cand = set(zip(range(te.size), _nearest(te, tr).tolist()))
-    cand.update(zip(_nearest(tr, te).tolist(), range(tr.size)))
+    cand = set(zip(range(te.size), nearest(te, tr).tolist()))
+    cand.update(zip(nearest(tr, te).tolist(), range(tr.size)))
     cand = [(abs(te[i] - tr[j]), i, j) for i, j in cand if abs(te[i] - tr[j]) <= max_dt]
     cand.sort()
 

@@ -76,7 +76,7 @@ from jax.scipy.linalg import solve_triangular
 from .. import imu as _imu
 from ..factors import imu as _imu_factor
 from ..factors.state_layout import R_MOTION, R_P, R_Q, R_V, SB_BA, SB_BG
-from .imu_segments import _select_states, segment_samples
+from .imu_segments import segment_samples, select_states
 
 __all__ = [
     "CHI2_95",
@@ -305,7 +305,7 @@ def evaluate_segment(
     lo, hi = t_imu[0], t_imu[-1]
     if t_range is not None:
         lo, hi = max(lo, float(t_range[0])), min(hi, float(t_range[1]))
-    rows = _select_states(t_gt, lo, hi, float(rate_hz))
+    rows = select_states(t_gt, lo, hi, float(rate_hz))
     pairs = [(a, b) for a, b in zip(rows[:-1], rows[1:]) if t_gt[b] - t_gt[a] <= 1.5 / rate_hz]
 
     poses = np.asarray(gt.poses, dtype=np.float64)

@@ -1,7 +1,7 @@
 """IMU segments between ground-truth states: which samples a segment ``[t_i, t_j]`` holds.
 
 :func:`jaxvio.evaluation.imu.evaluate_segment` picks ground-truth states on a grid
-(``_select_states``) and preintegrates the IMU samples between each two of them,
+(:func:`select_states`) and preintegrates the IMU samples between each two of them,
 built by :func:`segment_samples` (also used by :mod:`jaxvio.runs.semireal` for the
 IMU between two frames).  Host code, NumPy and float64.
 
@@ -35,12 +35,12 @@ import math
 
 import numpy as np
 
-from .association import _nearest
+from .association import nearest
 
-__all__ = ["segment_samples"]
+__all__ = ["segment_samples", "select_states"]
 
 
-def _select_states(t_gt: np.ndarray, t_lo: float, t_hi: float, rate_hz: float) -> np.ndarray:
+def select_states(t_gt: np.ndarray, t_lo: float, t_hi: float, rate_hz: float) -> np.ndarray:
     """Ground-truth rows nearest to a grid of period ``1/rate_hz`` inside ``[t_lo, t_hi]``."""
     inside = np.nonzero((t_gt >= t_lo) & (t_gt <= t_hi))[0]
     if inside.size < 2:
@@ -51,7 +51,7 @@ def _select_states(t_gt: np.ndarray, t_lo: float, t_hi: float, rate_hz: float) -
     if gt_dt > period * (1 + 1e-6):
         raise ValueError(f"rate_hz={rate_hz} is above the ground-truth rate (~{1.0 / gt_dt:.4g} Hz)")
     grid = tg[0] + period * np.arange(int(math.floor((tg[-1] - tg[0]) / period + 1e-9)) + 1)
-    k = _nearest(grid, tg)
+    k = nearest(grid, tg)
     ok = np.abs(tg[k] - grid) <= 0.5 * gt_dt + 1e-9
     return np.unique(inside[k[ok]])
 

@@ -39,8 +39,8 @@ import numpy as np
 
 from ..lie import so3
 from .. import validate as _validate
-from .alignment import _align, _finite, _same_length, apply_transform
-from .association import _as_times
+from .alignment import align as _align_points, apply_transform, same_length
+from .association import as_times
 
 __all__ = ["Stats", "AteResult", "RpeResult", "path_length", "ate", "rpe"]
 
@@ -168,7 +168,7 @@ def _as_poses(est_poses, ref_poses) -> tuple[np.ndarray, np.ndarray]:
         a = _validate.as_float64_array(a, name)
         a[:, 3:] = _validate.unit_quaternions(a[:, 3:], name, atol_warn=1e-4, atol_error=1e-3, stacklevel=4)
         out.append(a)
-    _same_length(*out, "est_poses", "ref_poses")
+    same_length(*out, "est_poses", "ref_poses")
     return out[0], out[1]
 
 
@@ -177,7 +177,7 @@ def path_length(p) -> float:
     a = np.asarray(p, dtype=np.float64)
     if a.ndim != 2 or a.shape[1] not in (3, 7):
         raise ValueError(f"p must have shape (N, 3) or (N, 7), got {a.shape}")
-    _finite(a, "p")
+    _validate.as_float64_array(a, "p")
     if a.shape[0] < 2:
         return 0.0
     return float(np.sum(np.linalg.norm(np.diff(a[:, :3], axis=0), axis=1)))
@@ -191,7 +191,7 @@ def _alignment(est: np.ndarray, ref: np.ndarray, align: str, n_align: Optional[i
     n = est.shape[0] if n_align is None else int(n_align)
     if n_align is not None and (n != n_align or not 3 <= n <= est.shape[0]):
         raise ValueError(f"n_align must be an integer in [3, {est.shape[0]}], got {n_align!r}")
-    return _align(est[:n, :3], ref[:n, :3], align, ("est_poses", "ref_poses"))
+    return _align_points(est[:n, :3], ref[:n, :3], align, ("est_poses", "ref_poses"))
 
 
 # ------------------------------------------------------------------------- ATE
@@ -307,7 +307,7 @@ def rpe(
     elif unit == "seconds":
         if t is None:
             raise ValueError("t: timestamps (N,) are required for unit='seconds'")
-        key = _as_times(t, "t", n)
+        key = as_times(t, "t", n)
     else:
         steps = np.linalg.norm(np.diff(ref[:, :3], axis=0), axis=1)
         key = np.concatenate([[0.0], np.cumsum(steps)])

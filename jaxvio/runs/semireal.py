@@ -211,7 +211,7 @@ def prepare(seq: Sequence, *, seed: int = 0, duration: float | None = None, star
                          f"{sorted(feature_options)} do not apply")
     all_stamps, info = _frames.frame_times(seq, rate_hz=rate_hz, max_gt_gap=max_gt_gap)
     t_all = (all_stamps - np.int64(seq.t0_ns)).astype(np.float64) / 1e9
-    poses, v, ba, bg, v_src, b_src = _frames._ground_truth_at(seq, t_all)
+    poses, v, ba, bg, v_src, b_src = _frames.ground_truth_at(seq, t_all)
     keep = _select(all_stamps, t_all, np.linalg.norm(v, axis=1), start, duration, seq.path)
     stamps, t, poses, v, ba, bg = (a[keep] for a in (all_stamps, t_all, poses, v, ba, bg))
     info = {**info, "start": start if isinstance(start, str) else float(start), "t_first": float(t[0]),

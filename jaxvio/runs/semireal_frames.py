@@ -18,7 +18,7 @@ import numpy as np
 from ..lie import so3
 from ..datasets.sequence import Sequence
 
-__all__ = ["interpolate_rows", "interpolate_poses", "frame_times"]
+__all__ = ["interpolate_rows", "interpolate_poses", "frame_times", "ground_truth_at"]
 
 _log = jax.jit(jax.vmap(so3.log))
 _exp = jax.jit(jax.vmap(so3.exp))
@@ -119,7 +119,7 @@ def frame_times(seq: Sequence, *, rate_hz: float | None = None,
     return stamps, info
 
 
-def _ground_truth_at(seq: Sequence, t: np.ndarray):
+def ground_truth_at(seq: Sequence, t: np.ndarray):
     """Ground truth at the times ``t`` (M,): ``(poses, v, b_a, b_g, velocity source, bias
     source)``, the velocity by central finite differences and the biases zero where the
     ground-truth file has none (:func:`jaxvio.runs.semireal.prepare`, step 2)."""
