@@ -127,6 +127,8 @@ def _check_run_outputs(out_dir, n_frames):
     assert np.all(np.diff(col["t"]) > 0) and np.all(col["frame_time"] >= col["solve_time"])
     assert np.all(col["cost"] <= col["initial_cost"]) and set(np.unique(col["keyframe"])) <= {-1, 0, 1}
     assert col["compiled"][0] == 1 and set(np.unique(col["compiled"])) <= {0, 1}  # a fresh process
+    sigma = np.stack([col[f"sigma_{q}{a}"] for q in ("p", "th") for a in "xyz"])  # the online covariance's
+    assert np.all(np.isfinite(sigma) & (sigma > 0)) and np.all(sigma[:3] < 1.0) and np.all(sigma[3:] < 0.5)
     return tum, m
 
 

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..evaluation import consistency as _consistency
 from ..evaluation import trajectory as _eval
 from .. import imu as _imu
 from .. import sim as _sim
@@ -132,15 +133,26 @@ def run_simulated(*, duration: float = 20.0, keyframe_every: int = 1, config: Wi
     return out
 
 
+def online_covariances(est) -> np.ndarray:
+    """``(N, 15, 15)``: the marginal covariance of each online estimate after the first
+    (``FrameEstimate.covariance``; NaN where there is none)."""
+    return np.array([np.full((15, 15), np.nan) if f.covariance is None else f.covariance for f in est.online[1:]])
+
+
 def write_frames(result, path) -> None:
     """One CSV row per processed frame (every frame after the first): its time ``t`` [s],
-    the wall time of its ``add_frame`` call ``frame_time`` [s], and the estimator's
+    the wall time of its ``add_frame`` call ``frame_time`` [s], the estimator's
     per-frame diagnostics (:meth:`jaxvio.vio.estimator.Diagnostics.per_frame`: status,
     iterations, initial and final cost, solve time, active landmarks, keyframe decision),
-    and ``compiled``, 1 where the frame compiled a kernel."""
+    ``compiled``, 1 where the frame compiled a kernel, and the online estimate's standard
+    deviations from its marginal covariance: ``sigma_px … sigma_pz`` [m] (world frame) and
+    ``sigma_thx … sigma_thz`` [rad] (body frame, right perturbation); NaN without one."""
     seq, frames = result["seq"], result["frames"]
+    sigma = np.sqrt(np.diagonal(online_covariances(result["estimator"]), axis1=1, axis2=2)[:, :6])
+    names = [f"sigma_{q}{a}" for q in ("p", "th") for a in "xyz"]
     cols = dict(t=np.asarray(seq.t_cam)[frames[1:]], frame_time=result["frame_times"],
-                **result["estimator"].diagnostics.per_frame(), compiled=result["frame_compiled"])
+                **result["estimator"].diagnostics.per_frame(), compiled=result["frame_compiled"],
+                **dict(zip(names, sigma.T)))
     np.savetxt(path, np.column_stack([np.asarray(v, np.float64) for v in cols.values()]), delimiter=",",
                header=",".join(cols), comments="", fmt="%.12g")
 
@@ -209,6 +221,10 @@ def report(result, echo=print) -> None:
         echo(f"| {name} | {a.rmse:.4f} | {a4.rmse:.4f} | {a4.max:.4f} | {r.trans.rmse:.4f} | {r.rot.rmse:.4f} |")
     ratio = result["dr_ate_4dof"].rmse / max(result["ate_4dof"].rmse, 1e-300)
     echo(f"VIO is {ratio:.0f}x better than dead reckoning (ATE RMSE, 4-DoF alignment: translation + yaw).")
+    if "initialization" not in result and est.cfg.covariance:  # started at the truth: one world frame
+        e = _consistency.nees(result["estimate"][1:], result["reference"][1:], online_covariances(est))
+        echo(f"covariance: mean NEES of this run, position {np.nanmean(e['position']):.2f}, orientation "
+             f"{np.nanmean(e['orientation']):.2f} (3 each if consistent; `jaxvio bench nees` averages 20 runs)")
     tm = timings(result)
     echo(f"window solve after compilation: median {1e3 * tm['solve_median']:.1f} ms, 90th percentile "
          f"{1e3 * tm['solve_p90']:.1f} ms ({tm['lm_iterations_median']:.0f} LM iterations, Schur complement on the "
