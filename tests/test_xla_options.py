@@ -9,7 +9,11 @@ from jaxvio.solver import xla_options
 
 def test_options_are_used_when_known_and_dropped_when_unknown(monkeypatch):
     opts = xla_options.cpu_options()
-    assert opts is None or opts == xla_options.SOLVER_OPTIONS
+    assert opts is None or opts.items() <= xla_options.SOLVER_OPTIONS.items()
+    if opts is not None:  # an unknown option beside known ones: the known ones are kept
+        monkeypatch.setattr(xla_options, "SOLVER_OPTIONS", {**opts, "xla_cpu_no_such_option_for_jaxvio": True})
+        xla_options.cpu_options.cache_clear()
+        assert xla_options.cpu_options() == opts
     # an option this jaxlib does not know: compile without options instead of failing
     monkeypatch.setattr(xla_options, "SOLVER_OPTIONS", {"xla_cpu_no_such_option_for_jaxvio": True})
     xla_options.cpu_options.cache_clear()
@@ -52,3 +56,11 @@ def test_nested_in_a_users_jit_vmap_and_grad():
     np.testing.assert_allclose(float(jax.grad(lambda a: f(a, n=3).sum())(a)[0]), 3.0, rtol=1e-15)
     # a nested call whose arguments are all concrete (closed over by the outer trace)
     np.testing.assert_allclose(np.asarray(jax.jit(lambda b: f(a, n=3) + b)(0.0)), want, rtol=1e-15)
+
+
+def test_fast_compile_options_extend_the_solver_options():
+    fast = xla_options.cpu_options(tuple(xla_options.FAST_COMPILE_OPTIONS.items()))
+    assert xla_options.SOLVER_OPTIONS.items() <= xla_options.FAST_COMPILE_OPTIONS.items()
+    assert fast is None or fast.items() <= xla_options.FAST_COMPILE_OPTIONS.items()
+    f = xla_options.fast_compile_jit(lambda a: jnp.cos(a) * 2.0)
+    np.testing.assert_allclose(np.asarray(f(jnp.arange(4.0))), 2.0 * np.cos(np.arange(4.0)), rtol=1e-15)

@@ -97,13 +97,14 @@ def _default_chunk():
     return CHUNK if jax.default_backend() == "cpu" else None
 
 
-@partial(_xla_options.jit, static_argnames=("problem", "max_iterations", "chunk"))
+@partial(_xla_options.fast_compile_jit, static_argnames=("problem", "max_iterations", "chunk"))
 def _solve_batch(problem: WindowProblem, xs: WindowState, ds: WindowData, max_iterations: int, tol: Tolerances,
                  chunk: int | None = None):
     return _vmapped(problem, max_iterations, tol, chunk)(xs, ds)
 
 
-@partial(_xla_options.jit, static_argnames=("problem", "max_iterations", "mesh", "axis", "per_device", "chunk"))
+@partial(_xla_options.fast_compile_jit,
+         static_argnames=("problem", "max_iterations", "mesh", "axis", "per_device", "chunk"))
 def _solve_sharded(problem, xs, ds, max_iterations, tol, mesh, axis, per_device, chunk=None):
     # shard_map: every device runs its own loops over its share of the batch, with no
     # cross-device traffic (a plain jit of the vmapped loop would all-reduce the "any

@@ -71,7 +71,7 @@ def _terms(data: WindowData, frame: int) -> WindowData:
                                obs_mask=data.obs_mask & hosted[data.obs_landmark], lm_mask=data.lm_mask & hosted)
 
 
-@partial(_xla_options.jit, static_argnames=("problem", "frame", "factors"))  # the solver loops' options
+@partial(_xla_options.fast_compile_jit, static_argnames=("problem", "frame", "factors"))  # the window kernels' compiler options
 def marginalize_frame(problem: WindowProblem, x: WindowState, data: WindowData, frame: int, eps: float = 1e-8,
                       factors: bool = True) -> Prior:
     """The prior after marginalizing window slot ``frame`` (see the module docstring).

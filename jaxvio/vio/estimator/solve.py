@@ -32,7 +32,7 @@ def window_tolerances(gtol=1e-10, xtol=1e-10, ftol=1e-10, tau=None) -> Tolerance
     return Tolerances(*(jnp.asarray(v, jnp.float64) for v in (gtol, xtol, ftol, 0.0, tau, 1.0, 1e16)))
 
 
-@partial(_xla_options.jit, static_argnames=("problem", "max_iterations"))
+@partial(_xla_options.fast_compile_jit, static_argnames=("problem", "max_iterations"))
 def compiled_solve(problem: WindowProblem, x: WindowState, data: WindowData, max_iterations: int, tol: Tolerances):
     """The compiled LM solve behind :func:`solve_window` (no input check); the result keeps
     its last linearization (``Result.system``, for :mod:`jaxvio.vio.covariance`)."""

@@ -270,14 +270,14 @@ def _guarded(spec, params, s, fr):
     return jax.lax.cond(fr.real, lambda: step(spec, params, s, fr), lambda: (s, skip))
 
 
-@partial(_xla_options.jit, static_argnames=("spec",))  # the solver loops' compiler options
+@partial(_xla_options.fast_compile_jit, static_argnames=("spec",))  # the window kernels' compiler options
 def run_chunk(spec: StepSpec, params: Params, s: StepState, frames: Frame):
     """``lax.scan`` of :func:`step` over ``frames`` (a :class:`Frame` with a leading frame
     axis); returns the state after them and the stacked outputs."""
     return jax.lax.scan(partial(_guarded, spec, params), s, frames)
 
 
-@partial(_xla_options.jit, static_argnames=("spec",))
+@partial(_xla_options.fast_compile_jit, static_argnames=("spec",))
 def run_chunk_batch(spec: StepSpec, params: Params, s: StepState, frames: Frame):
     """:func:`run_chunk` over a batch of runs (a leading batch axis on ``params``, ``s`` and
     ``frames``) in one compiled call: ``lax.map``, one run after the other, each taking
