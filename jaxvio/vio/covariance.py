@@ -36,9 +36,10 @@ def frame_covariance(problem: WindowProblem, x: WindowState, data: WindowData, f
     """``(Σ_k (15, 15), ok)``: the marginal covariance of window slot ``frame`` (an integer,
     traced or not) at ``x`` (module docstring).  ``ok`` is false when the reduced
     information is not positive definite (an empty slot asked for, a gauge left free), and
-    then ``Σ_k`` is NaN.  The Cholesky is that of the solver (:func:`jaxvio.solver.linear.
-    cholesky_solve`), which retries once with ``1e-10 · max|diag S|`` on the diagonal: an
-    information singular only to that level gives a finite, very large ``Σ_k``."""
+    then ``Σ_k`` is NaN.  The Cholesky is the solver's
+    (:func:`jaxvio.solver.linear.cholesky_solve`), which retries once with
+    ``1e-10 · max|diag S|`` on the diagonal: an information singular only to that level
+    gives a finite, very large ``Σ_k``."""
     system, _ = problem.linearize(x, data)
     return covariance_from_system(system, frame, data.frame_mask)
 
