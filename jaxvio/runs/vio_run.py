@@ -20,6 +20,7 @@ import numpy as np
 
 from ..evaluation import consistency as _consistency
 from ..evaluation import trajectory as _eval
+from ..factors.state_layout import DX_POSE, FRAME_DIM
 from .. import imu as _imu
 from .. import sim as _sim
 from ..vio.estimator import SlidingWindowEstimator, WindowConfig, compilation_counts
@@ -136,7 +137,8 @@ def run_simulated(*, duration: float = 20.0, keyframe_every: int = 1, config: Wi
 def online_covariances(est) -> np.ndarray:
     """``(N, 15, 15)``: the marginal covariance of each online estimate after the first
     (``FrameEstimate.covariance``; NaN where there is none)."""
-    return np.array([np.full((15, 15), np.nan) if f.covariance is None else f.covariance for f in est.online[1:]])
+    none = np.full((FRAME_DIM, FRAME_DIM), np.nan)
+    return np.array([none if f.covariance is None else f.covariance for f in est.online[1:]])
 
 
 def write_frames(result, path) -> None:
@@ -148,7 +150,7 @@ def write_frames(result, path) -> None:
     deviations from its marginal covariance: ``sigma_px … sigma_pz`` [m] (world frame) and
     ``sigma_thx … sigma_thz`` [rad] (body frame, right perturbation); NaN without one."""
     seq, frames = result["seq"], result["frames"]
-    sigma = np.sqrt(np.diagonal(online_covariances(result["estimator"]), axis1=1, axis2=2)[:, :6])
+    sigma = np.sqrt(np.diagonal(online_covariances(result["estimator"]), axis1=1, axis2=2)[:, DX_POSE])
     names = [f"sigma_{q}{a}" for q in ("p", "th") for a in "xyz"]
     cols = dict(t=np.asarray(seq.t_cam)[frames[1:]], frame_time=result["frame_times"],
                 **result["estimator"].diagnostics.per_frame(), compiled=result["frame_compiled"],
