@@ -18,7 +18,7 @@ from jaxvio.vio.covariance import frame_covariance_jit
 from jaxvio.vio.estimator import WindowConfig
 from jaxvio.vio.problem import WindowProblem
 
-CFG = WindowConfig(window_size=6, max_landmarks=60, max_iterations=8)
+CFG = WindowConfig(window_size=6, max_landmarks=60, max_iterations=8, fej=True)  # its online covariance: the FEJ oracle
 
 
 @pytest.fixture(scope="module")
@@ -29,15 +29,18 @@ def window():
     return est.state(), est.window_data(), est.n, est
 
 
-def _oracle(problem, x, data, frame):
+def _oracle(problem, x, data, frame, x_jac=None):
+    """The frame block of the inverse of the whole information; with ``x_jac`` the Jacobians
+    are taken there (first-estimate Jacobians), the robust weights at ``x``."""
     F, M = x.poses.shape[0], x.inv_depth.shape[0]
     r0, act0 = problem.visual_residuals(x, data)
     s0 = jnp.sum(r0**2, axis=1)
     kernel = problem.kernel
     w = jnp.ones_like(s0) if isinstance(kernel, robust.L2) else kernel(s0)[1]  # ρ'(s), held at x (first order)
+    at = x if x_jac is None else x_jac
 
     def residuals(d):
-        y = problem.retract(x, d)
+        y = problem.retract(at, d)
         rv, _ = problem.visual_residuals(y, data)
         rv = rv * (act0 * jnp.sqrt(w))[:, None]
         return jnp.concatenate([problem.prior_residual(y, data), problem.imu_residuals(y, data).ravel(), rv.ravel()])
@@ -64,12 +67,18 @@ def test_frame_covariance_is_the_block_of_the_inverse_of_the_whole_information(w
 
 def test_the_estimators_online_covariance_is_that_of_its_last_solve(window):
     """``FrameEstimate.covariance`` comes from the solver's last linearization
-    (``Result.system``): the oracle's at the solved state with the solve's window data."""
+    (``Result.system``): the oracle's at the solved state with the solve's window data, its
+    Jacobians at the first estimates of the frames the prior holds (``CFG.fej``)."""
     est = window[3]
     assert est.last_slide_input is not None  # the last frame slid the full window: its solved state is kept there
     x, F = est.last_slide_input[0], CFG.frames
+    data = est.last_solve_input[1]
     problem = WindowProblem(kernel=CFG.kernel, robust_mode=CFG.robust_mode)
-    expected = _oracle(problem, x, est.last_solve_input[1], F - 1)
+    assert CFG.fej
+    hold, p = np.asarray(data.prior.in_prior)[:, None], data.prior
+    x_jac = dataclasses.replace(x, poses=np.where(hold, p.poses_lin, x.poses),
+                                speed_bias=np.where(hold, p.speed_bias_lin, x.speed_bias))
+    expected = _oracle(problem, x, data, F - 1, x_jac)
     np.testing.assert_allclose(est.online[-1].covariance, expected, rtol=1e-6, atol=1e-6 * np.abs(expected).max())
 
 

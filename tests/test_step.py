@@ -128,10 +128,11 @@ def test_stack_frames_refuses_bad_frames_naming_them():
 def test_a_batch_of_runs_makes_each_runs_decisions_with_gates_truncation_and_short_imu_span():
     """Two seeds in one compiled call per chunk (run_batch), each against its own Python
     estimator run, with every optional branch on: the chi-square gates (2 % outliers), an
-    observation list shorter than the window needs (truncated) and a 0.3 s IMU span
-    (factors left out at drops).  Small window; the batch compiles once for its chunks."""
+    observation list shorter than the window needs (truncated), a 0.3 s IMU span
+    (factors left out at drops), the landmarks of a marginalized frame restarted
+    (``landmark_handoff="restart"``) and first-estimate Jacobians.  Small window; the batch compiles once for its chunks."""
     cfg = WindowConfig(window_size=6, max_landmarks=60, max_iterations=8, max_observations=200, outlier_chi2=5.99,
-                       max_imu_span=0.3)
+                       max_imu_span=0.3, landmark_handoff="restart", fej=True)
     seqs = [sim.simulate(duration=2.0, seed=s, outlier_fraction=0.02) for s in (0, 1)]
     frames = list(range(len(seqs[0].t_cam)))
     ests = [runs.run_frames(q, frames, cfg)["estimator"] for q in seqs]

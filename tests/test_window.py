@@ -9,7 +9,7 @@ import pytest
 
 from jaxvio.solver import robust
 from jaxvio import sim
-from jaxvio.vio.problem import Prior, WindowProblem, with_prior_gram
+from jaxvio.vio.problem import WindowProblem, with_prior_gram
 from jaxvio.factors.state_layout import FRAME_DIM
 from jaxvio.solver import Status
 from jaxvio.vio.marginalization import marginalize_frame, marginalize_oldest
@@ -146,7 +146,7 @@ def test_gauge_null_space_is_four_dimensional(seq):
         est.add_frame(seq.t_cam[b], seq.imu_segment(seq.t_cam[a], seq.t_cam[b]), *seq.frame(b))
     d = est.window_data()
     F = est.F
-    zero_prior = Prior(jnp.zeros_like(d.prior.J), jnp.zeros_like(d.prior.r), d.prior.poses_lin, d.prior.speed_bias_lin)
+    zero_prior = dataclasses.replace(d.prior, J=jnp.zeros_like(d.prior.J), r=jnp.zeros_like(d.prior.r))
     d = dataclasses.replace(d, prior=zero_prior)
     sys_, _ = WindowProblem(kernel=robust.L2()).linearize(est.state(), d)
     H = np.asarray(sys_.dense())
@@ -176,10 +176,12 @@ def test_gauge_null_space_is_four_dimensional(seq):
 
 
 def test_solution_is_stationary_point_of_plain_cost(full_window):
+    """Without first-estimate Jacobians the solve's fixed point is a stationary point of the
+    cost: ``jax.grad`` of ``F`` vanishes there."""
     est = full_window
     d = est.window_data()
     x0 = est.state()
-    prob = est.problem
+    prob = dataclasses.replace(est.problem, fej=False)
     res = solve_window(prob, x0, d, max_iterations=200, tol=window_tolerances(0.0, 1e-15, 1e-15))
     n = FRAME_DIM * est.F + est.M
 
@@ -190,6 +192,63 @@ def test_solution_is_stationary_point_of_plain_cost(full_window):
     g1 = jax.grad(cost_of)(jnp.zeros(n), res.x)
     assert np.all(np.isfinite(np.asarray(g1)))
     assert np.max(np.abs(g1)) <= 1e-6 * np.max(np.abs(g0)), (np.max(np.abs(g1)), np.max(np.abs(g0)))
+
+
+def test_fej_normal_equations_equal_autodiff_at_the_first_estimates(full_window):
+    """With first-estimate Jacobians ``H = J(x_jac)ᵀJ(x_jac)`` and ``b = −J(x_jac)ᵀ f(x)``:
+    the Jacobians of every factor at the point where the frames the prior holds sit at its
+    linearization point, the residuals at the estimate.  Oracle: ``jax.jacfwd`` of the plain
+    stacked residuals at ``x_jac`` (built here from ``Prior.in_prior``), with every frame moved
+    ~0.05 rad off it first, so that the two points differ."""
+    est = full_window
+    d = est.window_data()
+    x = frames_moved(est, est.state(), 0.05, seed=4)
+    hold = np.asarray(d.prior.in_prior)
+    assert hold.sum() > 0
+    x_jac = dataclasses.replace(x, poses=jnp.where(hold[:, None], d.prior.poses_lin, x.poses),
+                                speed_bias=jnp.where(hold[:, None], d.prior.speed_bias_lin, x.speed_bias))
+    fej = WindowProblem(kernel=robust.L2(), fej=True)
+    plain = dataclasses.replace(fej, fej=False)
+    n = FRAME_DIM * est.F + est.M
+    J = jax.jacfwd(stacked_residual(plain, x_jac, d))(jnp.zeros(n))
+    f = stacked_residual(plain, x, d)(jnp.zeros(n))
+    H_ad, b_ad = np.asarray(J.T @ J), -np.asarray(J.T @ f)
+    sys_, cost = fej.linearize(x, d)
+    H, b = np.asarray(sys_.dense()), np.asarray(sys_.b)
+    live = np.abs(np.diag(H_ad)) > 0
+    scale = np.abs(H_ad).max()
+    np.testing.assert_allclose(H[np.ix_(live, live)], H_ad[np.ix_(live, live)], atol=1e-12 * scale)
+    np.testing.assert_allclose(b[live], b_ad[live], atol=1e-12 * np.abs(b_ad).max())
+    np.testing.assert_allclose(float(cost), 0.5 * float(jnp.sum(f**2)), rtol=1e-12)
+    # and it is not the plain linearization at x (which differs 10⁷ times the tolerance above;
+    # the scale is the stiff gauge prior's)
+    H_x = np.asarray(plain.linearize(x, d)[0].dense())
+    assert np.abs(H_x - H)[np.ix_(live, live)].max() > 1e-5 * scale
+
+
+def test_fej_solution_is_stationary_for_its_first_estimate_jacobians(full_window):
+    """With first-estimate Jacobians the solve minimizes with a gradient ``J(x_jac)ᵀ ρ' f(x)``
+    (the ``b`` checked against autodiff above) that is not the cost's, so it does not end at
+    the cost's stationary point.  Near the optimum an FEJ step, which aims at the point where
+    that gradient vanishes, raises the cost; LM rejects it and stops (here with the FEJ
+    gradient down ~9000×, from 1382 to 0.16).  The cost there is above the
+    plain solve's optimum by ~1e-6 of the decrease (1.9e-5 of 29.2): FEJ gives up that much
+    of the fit for a linearization with the right null space."""
+    est = full_window
+    d = est.window_data()
+    x0 = est.state()
+    fej, plain = dataclasses.replace(est.problem, fej=True), dataclasses.replace(est.problem, fej=False)
+    assert np.asarray(d.prior.in_prior).any()
+    tol = window_tolerances(0.0, 1e-15, 1e-15)
+    res, opt = (solve_window(p, x0, d, max_iterations=200, tol=tol) for p in (fej, plain))
+    g0 = np.asarray(fej.linearize(x0, d)[0].b)
+    g1 = np.asarray(fej.linearize(res.x, d)[0].b)
+    assert np.all(np.isfinite(g1))
+    assert np.max(np.abs(g1)) <= 1e-3 * np.max(np.abs(g0)), (np.max(np.abs(g1)), np.max(np.abs(g0)))
+    c0, c_fej, c_opt = float(plain.cost(x0, d)), float(res.cost), float(opt.cost)
+    print(f"\ncost: start {c0:.6f}, FEJ solve {c_fej:.8f}, optimum {c_opt:.8f}; FEJ gradient "
+          f"{np.max(np.abs(g0)):.4g} -> {np.max(np.abs(g1)):.4g}")
+    assert c_opt <= c_fej <= c_opt + 1e-5 * (c0 - c_opt), (c0, c_fej, c_opt)
 
 
 def test_the_estimator_stops_its_solves_at_ftol_and_leaves_little_of_the_decrease(full_window):
@@ -230,16 +289,29 @@ def test_analytic_and_autodiff_modes_reach_same_solution(full_window):
         np.testing.assert_allclose(np.asarray(u), np.asarray(v), rtol=0, atol=1e-8)
 
 
-def test_marginalization_prior_is_the_schur_complement(seq):
+def _kept(x, c):
+    """``x`` without frame slot ``c``, the others moved down (the last slot: identity)."""
+    keep = np.arange(x.poses.shape[0]) != c
+    return dataclasses.replace(x, poses=jnp.concatenate([x.poses[keep], jnp.asarray([[0.0] * 3 + [1.0] + [0.0] * 3])]),
+                               speed_bias=jnp.concatenate([x.speed_bias[keep], jnp.zeros((1, 9))]))
+
+
+@pytest.mark.parametrize("fej", [False, True], ids=["relinearized", "fej"])
+def test_marginalization_prior_is_the_schur_complement(seq, fej):
+    """MARGIN_OLD: ``J₀ᵀJ₀`` is the Schur complement of the terms touching frame 0 (as the
+    window linearizes them: with ``fej`` at the first estimates), and the new prior at the
+    kept frames of ``x`` has the gradient of that complement (with ``fej`` it is stored at
+    the first estimates, its ``r₀`` moved there)."""
     est = run(seq, CFG.frames - 1)
     cfg = est.cfg
+    prob = dataclasses.replace(est.problem, fej=fej)
     x, d = est.state(), est.window_data()
-    prior = marginalize_oldest(est.problem, x, d, cfg.marginalization_eps)
+    prior = marginalize_oldest(prob, x, d, cfg.marginalization_eps)
     # reference: dense H of the factors touching frame 0 (IMU 0, landmarks hosted at 0, old prior)
     involved = np.asarray(d.host) == 0
     sub = dataclasses.replace(d, imu_mask=d.imu_mask & (jnp.arange(est.F - 1) == 0),
                               obs_mask=d.obs_mask & involved[np.asarray(d.obs_landmark)], lm_mask=d.lm_mask & involved)
-    sys_, _ = est.problem.linearize(x, sub)
+    sys_, _ = prob.linearize(x, sub)
     H, b = np.array(sys_.dense()), np.array(sys_.b)
     # the window is one frame short of full: its empty slot carries no information
     empty = np.concatenate([np.repeat(np.arange(est.F) >= est.n, FRAME_DIM), np.zeros(est.M, bool)])
@@ -248,10 +320,16 @@ def test_marginalization_prior_is_the_schur_complement(seq):
     marg = ~keep
     Hm = H[np.ix_(keep, keep)] - H[np.ix_(keep, marg)] @ np.linalg.pinv(H[np.ix_(marg, marg)], rcond=1e-12) @ H[np.ix_(marg, keep)]
     bm = b[keep] - H[np.ix_(keep, marg)] @ np.linalg.pinv(H[np.ix_(marg, marg)], rcond=1e-12) @ b[marg]
-    J0, r0 = np.asarray(prior.J), np.asarray(prior.r)
+    J0 = np.asarray(prior.J)
+    r0 = np.asarray(prob.prior_residual(_kept(x, 0), dataclasses.replace(d, prior=prior)))
     n = FRAME_DIM * (est.F - 1)
     np.testing.assert_allclose((J0.T @ J0)[:n, :n], Hm, atol=1e-6 * np.abs(Hm).max())
     np.testing.assert_allclose(-(J0.T @ r0)[:n], bm, atol=1e-6 * np.abs(bm).max() + 1e-9)
+    # linearized at the estimate: this window never slid, so no kept frame had a first estimate yet
+    assert not np.asarray(d.prior.in_prior)[1:].any()
+    np.testing.assert_array_equal(np.asarray(prior.poses_lin), np.asarray(_kept(x, 0).poses))
+    informed = np.abs(J0).reshape(-1, est.F, FRAME_DIM).max(axis=(0, 2)) > 0
+    np.testing.assert_array_equal(np.asarray(prior.in_prior), informed)
     # the new slot, and the slot that was empty, carry no prior information
     assert np.all(J0[:, n:] == 0)
     empty_after = slice(FRAME_DIM * (est.n - 1), n)
@@ -265,27 +343,29 @@ def dropping_window(seq):
     return run(seq, CFG.frames + 2, dataclasses.replace(CFG, keyframe_parallax=1.0))
 
 
+@pytest.mark.parametrize("fej", [False, True], ids=["relinearized", "fej"])
 @pytest.mark.parametrize("which", ["full_window", "dropping_window"])
-def test_margin_second_new_prior_is_the_schur_complement_of_the_prior(which, request):
+def test_margin_second_new_prior_is_the_schur_complement_of_the_prior(which, fej, request):
     """MARGIN_SECOND_NEW folds only the prior's information on frame F−2 into the new
-    prior.  Oracle: jax.jacfwd of the prior residual at the estimate (not the analytic
-    prior Jacobian), H = JᵀJ, b = −Jᵀr, frame F−2 eliminated with numpy's pinv, the other
-    frames moved down one slot.  In ``dropping_window`` the prior has no information on
-    that frame (the projection then only moves its columns).  The frames are
-    moved off the prior's linearization point first (~0.05 rad), so that re-linearizing
-    the prior matters."""
+    prior.  Oracle: jax.jacfwd of the prior residual (not the analytic prior Jacobian) at the
+    estimate, or with ``fej`` at the prior's own point, H = JᵀJ, b = −Jᵀr, frame F−2
+    eliminated with numpy's pinv, the other frames moved down one slot.  In
+    ``dropping_window`` the prior has no information on that frame (the projection then
+    only moves its columns).  The frames are moved off the prior's linearization point
+    first (~0.05 rad), so that re-linearizing the prior matters."""
     est = request.getfixturevalue(which)
     x, d = est.state(), est.window_data()
-    prob, F, m = est.problem, est.F, FRAME_DIM
+    prob, F, m = dataclasses.replace(est.problem, fej=fej), est.F, FRAME_DIM
     x = frames_moved(est, x, 0.05, seed=2)
+    x_at = prob.jacobian_point(x, d) if fej else x  # where the stored prior is linearized
     c = F - 2
     assert est.n == F - 1 and np.abs(np.asarray(d.prior.J)).max() > 0  # slot c is the newest live frame
     on_c = np.abs(np.asarray(d.prior.J)[:, m * c: m * (c + 1)]).max()
     assert (on_c == 0.0) == (which == "dropping_window"), on_c
     n_p = m * F
-    J = np.asarray(jax.jacfwd(lambda e: prob.prior_residual(prob.retract(x, jnp.concatenate([e, jnp.zeros(est.M)])),
+    J = np.asarray(jax.jacfwd(lambda e: prob.prior_residual(prob.retract(x_at, jnp.concatenate([e, jnp.zeros(est.M)])),
                                                             d))(jnp.zeros(n_p)))
-    r = np.asarray(prob.prior_residual(x, d))
+    r = np.asarray(prob.prior_residual(x_at, d))
     live = np.repeat(np.arange(F) < est.n, m)
     H, b = J.T @ J, -J.T @ r
     H[~live], H[:, ~live], b[~live] = 0.0, 0.0, 0.0
@@ -304,8 +384,9 @@ def test_margin_second_new_prior_is_the_schur_complement_of_the_prior(which, req
     np.testing.assert_allclose(0.5 * r0 @ r0, c_min, rtol=1e-6, atol=1e-9)
     assert np.all(J0[:, k:] == 0)
     keep = [j for j in range(F) if j != c]
-    np.testing.assert_array_equal(np.asarray(prior.poses_lin)[: F - 1], np.asarray(x.poses)[keep])
-    np.testing.assert_array_equal(np.asarray(prior.speed_bias_lin)[: F - 1], np.asarray(x.speed_bias)[keep])
+    np.testing.assert_array_equal(np.asarray(prior.poses_lin)[: F - 1], np.asarray(x_at.poses)[keep])
+    np.testing.assert_array_equal(np.asarray(prior.speed_bias_lin)[: F - 1], np.asarray(x_at.speed_bias)[keep])
+    np.testing.assert_array_equal(np.asarray(prior.in_prior), np.append(np.asarray(d.prior.in_prior)[keep], False))
 
 
 def test_one_compilation_over_a_moving_window(seq):

@@ -48,7 +48,7 @@ from jaxvio.vio.window_builder import window_from_sequence
 KERNEL = robust.Cauchy(1.0)
 # the capacity of tests/test_window.py: its compiled solve and marginalization come from
 # the session's XLA cache when both files run
-CFG = WindowConfig(window_size=6, max_landmarks=60, max_iterations=8)
+CFG = WindowConfig(window_size=6, max_landmarks=60, max_iterations=8, fej=True)  # the FEJ path; test_window.py has both
 
 
 @pytest.fixture(scope="module")
@@ -192,11 +192,22 @@ def visual_weights(kernel, mode, f):
     return d1[:, None, None] * (eye - P) + np.maximum(d1 + 2.0 * d2 * s, 0.0)[:, None, None] * P
 
 
-def oracle_normal_equations(x, data, sel, kernel, mode):
+def first_estimates(x, prior):
+    """The point of first-estimate Jacobians, as defined: ``x`` with each frame the prior
+    holds (``prior.in_prior``) at the prior's linearization point."""
+    hold = np.asarray(prior.in_prior)[:, None]
+    return WindowState(np.where(hold, np.asarray(prior.poses_lin), np.asarray(x.poses)),
+                       np.where(hold, np.asarray(prior.speed_bias_lin), np.asarray(x.speed_bias)), np.asarray(x.inv_depth))
+
+
+def oracle_normal_equations(x, data, sel, kernel, mode, x_jac=None):
     """``(H, b, ‖f̃‖)``: ``H = Σ JᵀWJ`` from ``jax.jacfwd`` of the whitened blocks (``W = I`` for
     the prior and IMU), ``b = −Σ Jᵀ ρ' f`` over the prior and the factors in ``sel``; ``‖f̃‖²``
-    = ``Σ ‖f‖² + Σ ρ' s`` (the first-order weighted residuals)."""
+    = ``Σ ‖f‖² + Σ ρ' s`` (the first-order weighted residuals).  With ``x_jac`` the Jacobians
+    are taken there (first-estimate Jacobians), the residuals and weights at ``x``."""
     (f_p, f_i, f_v), (J_p, J_i, J_v) = linearized_blocks(x, data, sel)
+    if x_jac is not None:
+        _, (J_p, J_i, J_v) = linearized_blocks(x_jac, data, sel)
     W = visual_weights(kernel, mode, f_v)
     s = np.sum(f_v**2, axis=1)
     _, d1, _ = kernel_derivatives(kernel, s)
@@ -385,19 +396,29 @@ def _schur(H, b, marg, keep, rcond=None):
     return H[np.ix_(keep, keep)] - Hmk.T @ X[:, :-1], b[keep] - Hmk.T @ X[:, -1]
 
 
-def assert_prior_is(prior, H_ref, b_ref, A_diag, f_norm, x, keep_frames, rtol):
-    """The stored prior has ``J₀ᵀJ₀ = H_ref`` and ``−J₀ᵀr₀ = b_ref`` over the kept frames moved
-    down to slots ``0 … F−2`` (:func:`assert_gram_close`, ``A_diag`` the kept coordinates' diagonal
-    before elimination), no information on the freed last slot, and is linearized at the kept
-    frames' state."""
-    J0, r0 = np.asarray(prior.J), np.asarray(prior.r)
+def _moved_down(a, keep_frames):
+    a = np.asarray(a)
+    return np.concatenate([a[keep_frames], a[-1:]])
+
+
+def assert_prior_is(prior, H_ref, b_ref, A_diag, f_norm, x, keep_frames, rtol, x_lin, held):
+    """The stored prior has ``J₀ᵀJ₀ = H_ref`` and, evaluated at the kept frames of ``x`` moved
+    down to slots ``0 … F−2``, the gradient ``−J₀ᵀr(x) = b_ref`` (:func:`assert_gram_close`,
+    ``A_diag`` the kept coordinates' diagonal before elimination), no information on the freed
+    last slot, is linearized at the kept frames of ``x_lin``, and holds (``in_prior``) the
+    frames it has information on and those of ``held`` (the old prior's, moved down)."""
+    J0 = np.asarray(prior.J)
     F = np.shape(x.poses)[0]
     n = FRAME_DIM * (F - 1)
+    r = np.asarray(prior_residual(prior, jnp.asarray(_moved_down(x.poses, keep_frames)),
+                                  jnp.asarray(_moved_down(x.speed_bias, keep_frames))))
     assert_gram_close((J0.T @ J0)[:n, :n], H_ref, rtol, "J0ᵀJ0", A_diag, 1e-12)
-    assert_gradient_close(-(J0.T @ r0)[:n], b_ref, np.diag(H_ref), f_norm, rtol, "-J0ᵀr0", A_diag, 1e-12)
+    assert_gradient_close(-(J0.T @ r)[:n], b_ref, np.diag(H_ref), f_norm, rtol, "-J0ᵀr", A_diag, 1e-12)
     assert np.all(J0[:, n:] == 0)
-    np.testing.assert_array_equal(np.asarray(prior.poses_lin)[: F - 1], np.asarray(x.poses)[keep_frames])
-    np.testing.assert_array_equal(np.asarray(prior.speed_bias_lin)[: F - 1], np.asarray(x.speed_bias)[keep_frames])
+    np.testing.assert_array_equal(np.asarray(prior.poses_lin)[: F - 1], np.asarray(x_lin.poses)[keep_frames])
+    np.testing.assert_array_equal(np.asarray(prior.speed_bias_lin)[: F - 1], np.asarray(x_lin.speed_bias)[keep_frames])
+    informed = np.abs(J0).reshape(-1, F, FRAME_DIM).max(axis=(0, 2)) > 0
+    np.testing.assert_array_equal(np.asarray(prior.in_prior), informed | _moved_down(held, keep_frames) & (np.arange(F) < F - 1))
 
 
 def test_margin_old_prior_equals_an_independent_schur_complement(slid):
@@ -420,11 +441,15 @@ def test_margin_old_prior_equals_an_independent_schur_complement(slid):
     others = visual_entries(d)
     assert not np.any(np.asarray(d.obs_frame)[np.setdiff1d(others, es)] == 0)
     # (d with prior_gram, which the oracle ignores: the program of the robust window's oracle)
-    H, b, f_norm = oracle_normal_equations(x, with_prior_gram(d), Selection(d, [0], es), KERNEL, robust.FIRST_ORDER)
+    # first-estimate Jacobians (CFG.fej): every Jacobian at the old prior's point, residuals at x
+    assert CFG.fej and np.asarray(d.prior.in_prior)[0]
+    x_jac = first_estimates(x, d.prior)
+    H, b, f_norm = oracle_normal_equations(x, with_prior_gram(d), Selection(d, [0], es), KERNEL, robust.FIRST_ORDER,
+                                           x_jac)
     marg = np.concatenate([np.arange(m), m * F + lms])
     keep = np.arange(m, m * F)
     Hs, bs = _schur(H, b, marg, keep)
-    assert_prior_is(c["prior"], Hs, bs, np.diag(H)[keep], f_norm, x, np.arange(1, F), 1e-6)
+    assert_prior_is(c["prior"], Hs, bs, np.diag(H)[keep], f_norm, x, np.arange(1, F), 1e-6, x_jac, d.prior.in_prior)
     assert np.abs(np.asarray(d.prior.J)[:, :m]).max() > 0  # and the old prior did hold frame 0
 
 
@@ -437,12 +462,16 @@ def test_margin_second_new_prior_equals_an_independent_schur_complement(slid):
     c = slid["D"]
     x, d = c["x"], c["data"]
     F, m = np.shape(d.frame_mask)[0], FRAME_DIM
-    r, J = (np.asarray(a) for a in linearized_prior(x, d.prior))
+    # first-estimate Jacobians (CFG.fej): the prior stays at its own point, where it is r₀ + J₀ δ
+    assert CFG.fej
+    x_jac = first_estimates(x, d.prior)
+    r, J = (np.asarray(a) for a in linearized_prior(x_jac, d.prior))
     assert np.abs(J[:, m * (F - 2): m * (F - 1)]).max() > 0
     keep = np.r_[0: m * (F - 2), m * (F - 1): m * F]
     H = J.T @ J
     Hs, bs = _schur(H, -J.T @ r, np.arange(m * (F - 2), m * (F - 1)), keep, rcond=1e-12)
-    assert_prior_is(c["prior"], Hs, bs, np.diag(H)[keep], np.linalg.norm(r), x, np.r_[0: F - 2, F - 1], 1e-6)
+    assert_prior_is(c["prior"], Hs, bs, np.diag(H)[keep], np.linalg.norm(r), x_jac, np.r_[0: F - 2, F - 1], 1e-6,
+                    x_jac, d.prior.in_prior)
 
 
 def test_prior_jacobian_rotation_blocks_away_from_the_linearization_point(slid):

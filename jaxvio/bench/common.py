@@ -98,3 +98,17 @@ def gtsam_peer(what: str):
     from . import gtsam_peer as gp
 
     return gp
+
+
+def add_estimator_options(ap) -> None:
+    """The estimator choices the accuracy and consistency benchmarks share: ``--no-fej``
+    (re-linearize at the estimate) and ``--handoff`` (``WindowConfig.landmark_handoff``)."""
+    ap.add_argument("--no-fej", action="store_true", help="no first-estimate Jacobians (re-linearize at the estimate)")
+    ap.add_argument("--handoff", choices=("rehost", "restart"), default="rehost",
+                    help="MARGIN_OLD's landmarks: re-hosted as VINS-Mono (default) or restarted (each observation "
+                         "used once)")
+
+
+def estimator_options(args) -> dict:
+    """``WindowConfig`` keywords from :func:`add_estimator_options`' arguments."""
+    return dict(fej=not args.no_fej, landmark_handoff=args.handoff)

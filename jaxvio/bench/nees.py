@@ -25,6 +25,7 @@ import time
 import numpy as np
 
 from .. import sim
+from . import common
 from ..evaluation import consistency
 from ..runs import vio_run as runs
 from ..vio.estimator import StepSpec, WindowConfig, scan
@@ -74,11 +75,13 @@ def main(argv=None):
     ap.add_argument("--duration", type=float, default=20.0)
     ap.add_argument("--batch", action="store_true", help="all runs in one compiled call (lax.map over the runs)")
     ap.add_argument("--plot", default=None, help="save the averaged NEES against time to this image")
+    common.add_estimator_options(ap)
     a = ap.parse_args(argv)
     if a.runs < 10:
         raise SystemExit("--runs must be at least 10 (the band of the average NEES needs runs · 3 >= 30)")
-    cfg = WindowConfig()
-    print(f"standard sequence, {a.duration:g} s, default noise and WindowConfig; {a.runs} runs (seeds 0-{a.runs - 1})"
+    cfg = WindowConfig(**common.estimator_options(a))
+    print(f"standard sequence, {a.duration:g} s, default noise, WindowConfig with FEJ {cfg.fej} and landmark handoff "
+          f"{cfg.landmark_handoff}; {a.runs} runs (seeds 0-{a.runs - 1})"
           f"{', batched' if a.batch else ''}\n")
     t0 = time.perf_counter()
     done = _runs(a.runs, a.duration, cfg, a.batch)

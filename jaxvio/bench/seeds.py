@@ -29,6 +29,7 @@ import time
 import numpy as np
 
 from .. import sim
+from . import common
 from ..runs import vio_run as runs
 from ..vio.estimator import StepSpec, WindowConfig, scan
 
@@ -54,10 +55,12 @@ def main(argv=None):
     ap.add_argument("--batch", action="store_true", help="all seeds in one compiled call (lax.scan + lax.map)")
     ap.add_argument("--outliers", type=float, default=0.0, help="fraction of observations replaced by outliers")
     ap.add_argument("--chi2", type=float, default=None, help="per-observation chi-square gate (e.g. 5.99)")
+    common.add_estimator_options(ap)
     a = ap.parse_args(argv)
-    cfg = WindowConfig(max_iterations=a.iterations, outlier_chi2=a.chi2)
+    cfg = WindowConfig(max_iterations=a.iterations, outlier_chi2=a.chi2, **common.estimator_options(a))
     print(f"standard sequence, {a.duration:g} s, default noise, outlier fraction {a.outliers:g}; window "
-          f"{cfg.window_size} + 1, {cfg.max_iterations} LM iterations, chi-square gate {cfg.outlier_chi2}\n")
+          f"{cfg.window_size} + 1, {cfg.max_iterations} LM iterations, chi-square gate {cfg.outlier_chi2}, "
+          f"FEJ {cfg.fej}, landmark handoff {cfg.landmark_handoff}\n")
     print("| seed | ATE 4-DoF [m] | ATE SE(3) [m] | RPE 1 s [m] | dead reckoning ATE 4-DoF [m] | ratio | "
           "solve median [ms] | wall [s] |")
     print("|---:|---:|---:|---:|---:|---:|---:|---:|")

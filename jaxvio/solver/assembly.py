@@ -139,14 +139,15 @@ def _place(Y, lo, width, full, axis):
     return jnp.pad(Y, pad)
 
 
-def schur_system(groups, x, layout: Layout, *, dense_terms=(), p_live=None, pairs=None, autodiff=False):
+def schur_system(groups, x, layout: Layout, *, dense_terms=(), p_live=None, pairs=None, autodiff=False, x_jac=None):
     """``(SchurSystem, cost)`` of ``groups`` at ``x``.
 
     ``dense_terms``: objects with ``normal_equations(x) -> (H_pp, b_p, cost)`` (e.g. a
     marginalization prior); ``p_live (R,)``: p blocks that hold a variable (the others
     get an identity block; default all); ``pairs``: ``(pair_a, pair_c, chunk_block)`` for
     ``layout.cross == "block_sparse"``; ``autodiff``: ``jax.jacfwd`` Jacobians for every
-    group instead of the analytic ones.
+    group instead of the analytic ones; ``x_jac``: where the groups' Jacobians are evaluated,
+    when not at ``x`` (first-estimate Jacobians; the residuals, weights and cost stay at ``x``).
     """
     R, r, M, b, k = layout.p_blocks, layout.p_dim, layout.l_blocks, layout.l_dim, layout.cross_rows
     dt = jnp.result_type(float)
@@ -158,7 +159,7 @@ def schur_system(groups, x, layout: Layout, *, dense_terms=(), p_live=None, pair
     cost = jnp.zeros((), dt)
     sparse_blocks = None
     for g in groups:
-        f, Js, active = _fg.evaluate(g, x, autodiff)
+        f, Js, active = _fg.evaluate(g, x, autodiff, x_jac)
         rho, Jt, rf = _fg.weigh(g.factor.kernel, g.factor.robust_mode, f, Js)
         cost = cost + 0.5 * jnp.sum(jnp.where(active, rho, 0.0))
         spans_t, spans_raw = _spans(g, Jt), _spans(g, Js)

@@ -212,16 +212,21 @@ def _autodiff_jacobians(group: FactorGroup, x):
     return jax.vmap(one, out_axes=-1)(raw, group.measurement)
 
 
-def evaluate(group: FactorGroup, x, autodiff: bool = False):
+def evaluate(group: FactorGroup, x, autodiff: bool = False, x_jac=None):
     """``(f, Js, active)`` in the factor-last layout: whitened residuals ``(d, K)``,
     whitened Jacobians (one ``(d, dim_i, K)`` per variable), active flags ``(K,)``;
-    everything zero where inactive."""
+    everything zero where inactive.
+
+    ``x_jac``: the state at which the Jacobians are evaluated, when not ``x`` (first-estimate
+    Jacobians: the residuals at the estimate, their Jacobians at a fixed linearization point)."""
     fac = group.factor
     vals, r, active = _raw(group, x)
+    at = x if x_jac is None else x_jac
     if fac.jacobian is None or autodiff:
-        Js = _autodiff_jacobians(group, x)
+        Js = _autodiff_jacobians(group, at)
     else:
-        Js = jax.vmap(lambda v, z: fac.jacobian(v, z, group.constants), out_axes=-1)(vals, group.measurement)
+        vals_j = vals if x_jac is None else _values(group, x_jac)
+        Js = jax.vmap(lambda v, z: fac.jacobian(v, z, group.constants), out_axes=-1)(vals_j, group.measurement)
     L = jnp.asarray(group.sqrt_info)
     if L.ndim == 0:
         f = _whiten(L, r)

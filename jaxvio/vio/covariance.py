@@ -14,10 +14,12 @@ additive, rotation on the right: ``q = q* ⊗ Exp(δθ)``).  Only that block is 
 with ``E_k`` the 15 columns of the identity that pick frame ``k``.
 
 The gauge (x, y, z, yaw) is held by the window's prior, the first frame's stiff prior
-carried through every marginalization; without it ``S`` would be singular.  The prior
-is re-linearized at the current estimate (no first-estimate Jacobians yet), so it can
-hold spurious information along the gauge directions: the NEES study
-(``jaxvio bench nees``) measures how honest this covariance is.
+carried through every marginalization; without it ``S`` would be singular.  With
+first-estimate Jacobians (``WindowProblem(fej=True)``, the estimator's default) ``H`` is
+the solve's own information at its Jacobian point, which adds nothing along those
+directions beyond that prior; re-linearized at the estimate it would gain spurious
+information on yaw.  The NEES study (``jaxvio bench nees``) measures how honest this
+covariance is.
 """
 
 from __future__ import annotations

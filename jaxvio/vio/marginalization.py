@@ -22,6 +22,14 @@ estimate.  MARGIN_OLD forms ``H*`` and factors it (:func:`sqrt_form`, eigendecom
 as VINS-Mono); MARGIN_SECOND_NEW has the prior's square root already and projects it
 (``J_k − U Uᵀ J_k`` with ``U`` spanning the range of ``J_c``: the same ``H*``, no
 eigendecomposition of the 150×150 block).
+
+With first-estimate Jacobians (``problem.fej``) the terms are linearized at
+``problem.jacobian_point``: the frames the old prior held stay at its linearization point,
+and the new prior keeps that point for them (the others enter at the current estimate).
+MARGIN_OLD's ``r₀`` is moved there, ``r₀ − J₀ (x ⊟ x_lin)``, so that the prior still
+evaluates to the marginalized model's residual at ``x``; MARGIN_SECOND_NEW projects the
+prior at its own point, ``(J₀, r₀)``.  ``Prior.in_prior`` marks the frames the new prior
+holds: those the old one held and those the marginalized terms reach.
 """
 
 from __future__ import annotations
@@ -29,11 +37,13 @@ from __future__ import annotations
 import dataclasses
 from functools import partial
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
 from ..lie import pose as _pose
-from .problem import Prior, WindowData, WindowProblem, WindowState
+from .prior import Prior
+from .problem import WindowData, WindowProblem, WindowState, frame_minus
 from ..solver import xla_options as _xla_options
 from ..factors.state_layout import FRAME_DIM, SPEED_BIAS_DIM
 
@@ -81,7 +91,7 @@ def marginalize_frame(problem: WindowProblem, x: WindowState, data: WindowData, 
     factors that touch it).  ``factors=False``: only the prior's own information on it
     (MARGIN_SECOND_NEW).  Empty slots carry an identity block in ``linearize`` (to keep
     the solve regular); it is no information and is masked out first.  Returns the
-    :class:`~jaxvio.vio.problem.Prior` over the other frames, moved down one slot in order,
+    :class:`~jaxvio.vio.prior.Prior` over the other frames, moved down one slot in order,
     linearized at ``x``; its last slot is empty.
     """
     F, m = x.poses.shape[0], FRAME_DIM
@@ -92,8 +102,12 @@ def marginalize_frame(problem: WindowProblem, x: WindowState, data: WindowData, 
     others = np.array([j for j in range(F) if j != frame])
     mi = np.arange(m * frame, m * (frame + 1))
     ki = (m * others[:, None] + np.arange(m)).reshape(-1)
-    poses_lin = jnp.concatenate([x.poses[others], _pose.identity()[None]], axis=0)
-    sb_lin = jnp.concatenate([x.speed_bias[others], jnp.zeros((1, SPEED_BIAS_DIM))], axis=0)
+    # the new prior's linearization point: the estimate, or with first-estimate Jacobians the
+    # old prior's point for the frames it held (problem.linearize evaluates there too)
+    x_lin = problem.jacobian_point(x, data) if problem.fej else x
+    poses_lin = jnp.concatenate([x_lin.poses[others], _pose.identity()[None]], axis=0)
+    sb_lin = jnp.concatenate([x_lin.speed_bias[others], jnp.zeros((1, SPEED_BIAS_DIM))], axis=0)
+    held = data.prior.in_prior[others]
 
     if factors:
         sys, _ = problem.linearize(x, _terms(data, frame))
@@ -104,10 +118,14 @@ def marginalize_frame(problem: WindowProblem, x: WindowState, data: WindowData, 
         S_km = S[np.ix_(ki, mi)]
         H = S[np.ix_(ki, ki)] - S_km @ S_mm_inv @ S_km.T
         b = g[ki] - S_km @ (S_mm_inv @ g[mi])
-        J0k, r0k = sqrt_form(H, b, eps)  # over the kept frames; the freed last slot gets zero columns
+        J0k, r0k = sqrt_form(H, b, eps)  # r0k: the residual at x; the freed last slot gets zero columns
+        if problem.fej:  # r₀ + J₀ (x ⊟ x_lin) is r0k at x
+            r0k = r0k - J0k @ _minus(x, x_lin, others)
+        touched = jnp.any(S[ki].reshape(F - 1, m, n) != 0, axis=(1, 2))  # the frames the terms reach
         return Prior(jnp.zeros((n, n)).at[: n - m, : n - m].set(J0k), jnp.zeros(n).at[: n - m].set(r0k),
-                     poses_lin, sb_lin)
-    # The prior alone, ½‖r + J δ‖² with J = [J_k  J_c] re-linearized at x (J₀ D, r₀ + J₀(x ⊟ x_lin)).
+                     poses_lin, sb_lin, jnp.append(held | touched, False))
+    # The prior alone, ½‖r + J δ‖² with J = [J_k  J_c] re-linearized at x (J₀ D, r₀ + J₀(x ⊟ x_lin)),
+    # or with first-estimate Jacobians kept at x_lin (J₀, r₀).
     # Minimized over δ_c it is ½‖P (r + J_k δ_k)‖², P = I − U Uᵀ the projection off the range
     # of J_c (U: its left singular vectors, singular values s with s² > eps·max(1, s_max²), as
     # pinv_psd keeps them): the Schur complement J_kᵀ P J_k in square-root form, with no
@@ -115,11 +133,18 @@ def marginalize_frame(problem: WindowProblem, x: WindowState, data: WindowData, 
     # as in sqrt_form.  A prior without information on the frame (J_c = 0: the frame came
     # after the last marginalization) is only re-linearized and its columns moved.
     J = jnp.where(live[None, :], problem.prior_jacobian(x, data), 0.0)
-    r = problem.prior_residual(x, data)
+    r = data.prior.r if problem.fej else problem.prior_residual(x, data)
     U, sv, _ = jnp.linalg.svd(J[:, mi], full_matrices=False)
     U = U * (sv**2 > eps * jnp.maximum(1.0, jnp.max(sv) ** 2))[None, :]
     J_k = J[:, ki]
-    return Prior(jnp.zeros((n, n)).at[:, : n - m].set(J_k - U @ (U.T @ J_k)), r - U @ (U.T @ r), poses_lin, sb_lin)
+    return Prior(jnp.zeros((n, n)).at[:, : n - m].set(J_k - U @ (U.T @ J_k)), r - U @ (U.T @ r), poses_lin, sb_lin,
+                 jnp.append(held, False))
+
+
+def _minus(x: WindowState, x_lin: WindowState, slots):
+    """``x ⊟ x_lin`` over the frame ``slots``, stacked ``(15·len(slots),)``."""
+    return jax.vmap(frame_minus)(x.poses[slots], x.speed_bias[slots], x_lin.poses[slots],
+                                 x_lin.speed_bias[slots]).reshape(-1)
 
 
 def marginalize_oldest(problem: WindowProblem, x: WindowState, data: WindowData, eps: float = 1e-8) -> Prior:

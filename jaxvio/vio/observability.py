@@ -56,7 +56,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..lie import so3
-from .problem import Prior, WindowData, WindowProblem, WindowState
+from .problem import WindowData, WindowProblem, WindowState
 from ..factors.state_layout import DX_BA, DX_P, DX_THETA, DX_V, FRAME_DIM, POSE_P, POSE_Q, SB_V
 
 BLOCKS = ("position", "rotation", "velocity", "acc_bias", "gyro_bias")
@@ -262,7 +262,7 @@ def window_observability(est, *, typical: dict | None = None, null_tol: float = 
     F, M, n = est.F, est.M, est.n
     x, data = est.state(), est.window_data()
     p = data.prior
-    zero = Prior(jnp.zeros_like(p.J), jnp.zeros_like(p.r), p.poses_lin, p.speed_bias_lin)
+    zero = dataclasses.replace(p, J=jnp.zeros_like(p.J), r=jnp.zeros_like(p.r))
     cached = {"prior_gram": None} if hasattr(data, "prior_gram") else {}  # J₀ᵀJ₀ cached for the solve
     H_win, act = (np.asarray(a) for a in _hessian(est.problem, x, dataclasses.replace(data, prior=zero, **cached)))
     H_all = np.asarray(_hessian(est.problem, x, data)[0])
@@ -272,7 +272,9 @@ def window_observability(est, *, typical: dict | None = None, null_tol: float = 
     block = np.array([b for b in BLOCKS for _ in range(3)] * F + ["inverse_depth"] * M)[idx]
     t = np.concatenate([np.tile(np.repeat([mags[b] for b in BLOCKS], 3), F),
                         mags["inverse_depth"] * np.maximum(np.abs(lam), 1e-12)])[idx]
-    dirs = named_directions(np.asarray(est.poses), np.asarray(est.sbs), lam, n, has_info, np.asarray(est.gravity))
+    # the directions at the point the window is linearized at (first estimates where FEJ holds them)
+    at = est.problem.jacobian_point(x, data) if est.problem.fej else x
+    dirs = named_directions(np.asarray(at.poses), np.asarray(at.speed_bias), lam, n, has_info, np.asarray(est.gravity))
     named = {k: dirs[k][idx] for k in NAMED}
     win = analyse(H_win[np.ix_(idx, idx)], t, dirs["gauge"][idx], named, block, null_tol=null_tol)
     # with the prior the gauge is fixed by it: no direction is projected out

@@ -38,7 +38,6 @@ import dataclasses
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from ..lie import pose as _pose
 from ..solver import robust as _robust
@@ -48,8 +47,8 @@ from ..factors import vision as _vision
 from ..solver import assembly as _assembly
 from ..solver import factor_group as _fg
 from ..solver.factor_group import Factor, FactorGroup, Var
-from ..factors.state_layout import (DX_BA, DX_BG, DX_P, DX_POSE, DX_SPEED_BIAS, DX_THETA, DX_V, FRAME_DIM, POSE_DIM,
-    POSE_P, POSE_Q, SPEED_BIAS_DIM)
+from .prior import Prior
+from ..factors.state_layout import DX_P, DX_POSE, DX_SPEED_BIAS, DX_THETA, FRAME_DIM, POSE_DIM, POSE_P, POSE_Q, SPEED_BIAS_DIM
 
 # ----------------------------------------------------------------------------- pytrees
 
@@ -62,21 +61,6 @@ class WindowState:
     poses: jnp.ndarray
     speed_bias: jnp.ndarray
     inv_depth: jnp.ndarray
-
-
-@jax.tree_util.register_dataclass
-@dataclasses.dataclass(frozen=True)
-class Prior:
-    """Linear prior ``r = r₀ + J₀ (x ⊟ x_lin)`` over the frame tangents.
-
-    ``J`` is ``(15F, 15F)`` (rows beyond the prior's rank are zero), ``r`` ``(15F,)``;
-    ``poses_lin``, ``speed_bias_lin`` the linearization point.
-    """
-
-    J: jnp.ndarray
-    r: jnp.ndarray
-    poses_lin: jnp.ndarray
-    speed_bias_lin: jnp.ndarray
 
 
 @jax.tree_util.register_dataclass
@@ -117,32 +101,6 @@ class WindowData:
     def capacity(self) -> tuple[int, int, int]:
         """``(F, M, K)``: frame, landmark and observation slots."""
         return int(self.frame_mask.shape[0]), int(self.lm_mask.shape[0]), int(self.obs_mask.shape[0])
-
-
-def first_frame_prior(F: int, poses, speed_biases, *, position: float, yaw: float, tilt: float | None,
-                      velocity: float | None, acc_bias: float, gyro_bias: float) -> Prior:
-    """The prior on a window's first frame (slot 0): ``r₀ = 0``, ``J₀`` rows of ``1/σ``.
-
-    Position (3 rows, σ ``position`` [m]) and yaw (``e_zᵀ R δθ``, σ ``yaw`` [rad]) fix the
-    gauge, the four directions a visual-inertial window cannot observe; the biases get a
-    weak prior (σ ``acc_bias`` [m/s²], ``gyro_bias`` [rad/s]); ``tilt`` (the horizontal
-    axes of ``R δθ``) and ``velocity`` [m/s] hold a known first state, or ``None``.
-    Linearized at ``(poses, speed_biases)`` (``(F, 7)``, ``(F, 9)``).
-    """
-    poses, speed_biases = np.asarray(poses, np.float64), np.asarray(speed_biases, np.float64)
-    n = FRAME_DIM * F
-    J = np.zeros((n, n))
-    # rows: position 0-2, yaw 3, b_a 4-6, b_g 7-9, tilt 10-11, velocity 12-14 (the prior's own order)
-    J[0:3, DX_P] = np.eye(3) / position
-    R0 = np.asarray(so3.to_matrix(poses[0, POSE_Q]))
-    J[3, DX_THETA] = R0[2] / yaw  # δyaw ≈ e_zᵀ R δθ
-    J[4:7, DX_BA] = np.eye(3) / acc_bias
-    J[7:10, DX_BG] = np.eye(3) / gyro_bias
-    if tilt is not None:
-        J[10:12, DX_THETA] = R0[:2] / tilt
-    if velocity is not None:
-        J[12:15, DX_V] = np.eye(3) / velocity
-    return Prior(J, np.zeros(n), poses.copy(), speed_biases.copy())
 
 
 def with_prior_gram(data: WindowData) -> WindowData:
@@ -226,9 +184,13 @@ class _PriorTerm:
         ``D = blockdiag(I₃, J_r⁻¹(φ_k), I₉)`` per frame (:meth:`WindowProblem.prior_tangent_blocks`)
         changes only the rotation columns, so ``J₀ D`` rescales those (3 of every 15) and
         ``JᵀJ = Dᵀ(J₀ᵀJ₀)D`` rescales the rotation rows and columns of the gram, when given.
+        With first-estimate Jacobians ``J = J₀`` (``D`` at ``x_lin`` is the identity).
         """
         d, prob = self.data, self.problem
         r = prob.prior_residual(x, d)
+        if prob.fej:
+            H = d.prior.J.T @ d.prior.J if d.prior_gram is None else d.prior_gram
+            return H, -(r @ d.prior.J), 0.5 * jnp.dot(r, r)
         Jr_inv = prob.prior_rotation_blocks(x, d)  # (F, 3, 3)
         if d.prior_gram is None:
             J = _scale_rotation_columns(d.prior.J, Jr_inv)
@@ -277,11 +239,22 @@ class WindowProblem:
     The LM loop linearizes every trial point (``linearize_trials``): a window's steps
     are nearly always accepted, and the trial's residuals are then the next
     linearization's, computed once.
+
+    ``fej``: first-estimate Jacobians (Huang, Mourikis and Roumeliotis; Dong-Si and
+    Mourikis for sliding windows).  Every factor's Jacobian is evaluated at
+    :meth:`jacobian_point`, where the frames the prior holds (``Prior.in_prior``) sit at
+    the prior's linearization point ``x_lin``, and the prior's Jacobian is ``J₀`` itself;
+    residuals and cost stay at ``x``.  The prior was formed at that same point, so every
+    term of the window is linearized where the four unobservable directions (x, y, z,
+    yaw) are a common null space; re-linearized at the estimate instead, the factors of
+    the prior's frames disagree with the prior along yaw and the window gains information
+    it does not have (``tests/test_fej.py``).
     """
 
     kernel: object = _robust.Cauchy(1.0)
     robust_mode: str = _robust.FIRST_ORDER
     jacobians: str = "analytic"
+    fej: bool = False
 
     linearize_trials = True
 
@@ -364,12 +337,26 @@ class WindowProblem:
 
     def prior_jacobian(self, x: WindowState, data: WindowData):
         """``(15F, 15F)`` Jacobian of the prior residual w.r.t. the frame tangents: ``J₀ D``
-        (:meth:`prior_tangent_blocks`), frame by frame; checked against ``jax.jacfwd`` in the tests."""
+        (:meth:`prior_tangent_blocks`), frame by frame; checked against ``jax.jacfwd`` in the tests.
+        With first-estimate Jacobians: ``J₀``, its value at ``x_lin``."""
+        if self.fej:
+            return data.prior.J
         return _scale_rotation_columns(data.prior.J, self.prior_rotation_blocks(x, data))
+
+    @staticmethod
+    def jacobian_point(x: WindowState, data: WindowData) -> WindowState:
+        """The point of first-estimate Jacobians: ``x`` with every frame the prior holds
+        (``Prior.in_prior``) at the prior's linearization point."""
+        p = data.prior
+        hold = p.in_prior[:, None]
+        return WindowState(jnp.where(hold, p.poses_lin, x.poses), jnp.where(hold, p.speed_bias_lin, x.speed_bias),
+                           x.inv_depth)
 
     # ---- assembly -----------------------------------------------------------------------
     def linearize(self, x: WindowState, data: WindowData):
         """``(SchurSystem, cost)`` at ``x``: every group through the assembly engine
-        (:func:`jaxvio.solver.assembly.schur_system`), the prior as a dense term."""
+        (:func:`jaxvio.solver.assembly.schur_system`), the prior as a dense term; with
+        ``fej`` the Jacobians at :meth:`jacobian_point`."""
         return _assembly.schur_system(self.groups(data), x, self.layout(data), dense_terms=(_PriorTerm(self, data),),
-                                      p_live=data.frame_mask, autodiff=self.jacobians == "autodiff")
+                                      p_live=data.frame_mask, autodiff=self.jacobians == "autodiff",
+                                      x_jac=self.jacobian_point(x, data) if self.fej else None)

@@ -30,8 +30,9 @@ import numpy as np
 from .. import imu as _imu
 from .. import validate as _validate
 from ..factors import imu as _imu_factor
-from .problem import WindowData, WindowState, first_frame_prior, Prior
-from ..factors.state_layout import FRAME_DIM, POSE_P, POSE_Q, POSE_SIZE, SB_BA, SB_BG, SPEED_BIAS_DIM
+from .prior import Prior, empty_prior, first_frame_prior
+from .problem import WindowData, WindowState
+from ..factors.state_layout import POSE_P, POSE_Q, POSE_SIZE, SB_BA, SB_BG, SPEED_BIAS_DIM
 from .triangulation import camera_from_body, triangulate
 
 __all__ = ["build_window", "window_from_sequence", "WindowInfo", "DEFAULT_PRIOR_SIGMAS"]
@@ -79,7 +80,7 @@ def build_window(poses, speed_biases, imu, observations, *, T_bc, noise=None, gr
         must be among them).
       prior: ``"gauge"`` (first-frame prior with ``prior_sigmas``, default
         :data:`DEFAULT_PRIOR_SIGMAS`; ``tilt`` / ``velocity`` may be ``None``), ``None``
-        (no prior: the gauge is then free) or a :class:`jaxvio.vio.problem.Prior`.
+        (no prior: the gauge is then free) or a :class:`jaxvio.vio.prior.Prior`.
       vis_sqrt_info: whitening of the reprojection error (focal / pixel sigma).
       capacity: ``(F, M, K)`` frame, landmark and observation slots (≥ the sizes used;
         larger values pad with masked slots, so windows of different sizes share one
@@ -224,7 +225,7 @@ def build_window(poses, speed_biases, imu, observations, *, T_bc, noise=None, gr
     if isinstance(prior, Prior):
         pr = prior
     elif prior is None:
-        pr = Prior(np.zeros((FRAME_DIM * F, FRAME_DIM * F)), np.zeros(FRAME_DIM * F), pose_cap.copy(), sb_cap.copy())
+        pr = empty_prior(pose_cap, sb_cap)
     elif prior == "gauge":
         sig = dict(DEFAULT_PRIOR_SIGMAS)
         unknown = set(prior_sigmas or {}) - set(sig)
@@ -239,7 +240,7 @@ def build_window(poses, speed_biases, imu, observations, *, T_bc, noise=None, gr
                 _err(f"prior_sigmas[{k_!r}] must be a finite number > 0, got None")
         pr = first_frame_prior(F, pose_cap, sb_cap, **sig)
     else:
-        _err(f"prior must be 'gauge', None or a jaxvio.vio.problem.Prior, got {prior!r}")
+        _err(f"prior must be 'gauge', None or a jaxvio.vio.prior.Prior, got {prior!r}")
 
     x = WindowState(jnp.asarray(pose_cap), jnp.asarray(sb_cap), jnp.asarray(lam_cap))
     data = WindowData(
@@ -248,7 +249,7 @@ def build_window(poses, speed_biases, imu, observations, *, T_bc, noise=None, gr
         lm_mask=jnp.asarray(lm_mask), obs_landmark=jnp.asarray(o_lm), obs_frame=jnp.asarray(o_fr),
         obs_uv=jnp.asarray(o_uv), obs_mask=jnp.asarray(o_mask), T_bc=jnp.asarray(T_bc),
         gravity=jnp.asarray(gravity), vis_sqrt_info=jnp.asarray(vis),
-        prior=Prior(*(jnp.asarray(a) for a in (pr.J, pr.r, pr.poses_lin, pr.speed_bias_lin))))
+        prior=jax.tree_util.tree_map(jnp.asarray, pr))
     if not return_info:
         return x, data
     lm_ids = np.full(M, -1, np.int64)

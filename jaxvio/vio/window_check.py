@@ -50,7 +50,8 @@ def check_window(x: WindowState, data: WindowData) -> None:
             raise ValueError(f"window: {name} has dtype {dt}; the window solve runs in float64, so build the window "
                              "from float64 arrays (np.asarray(a, np.float64))")
     for name, a in (("frame_mask", data.frame_mask), ("lm_mask", data.lm_mask), ("obs_mask", data.obs_mask),
-                    ("imu_mask", data.imu_mask), ("host", data.host), ("obs_landmark", data.obs_landmark),
+                    ("imu_mask", data.imu_mask), ("prior.in_prior", p.in_prior), ("host", data.host),
+                    ("obs_landmark", data.obs_landmark),
                     ("obs_frame", data.obs_frame)):
         integer = name in ("host", "obs_landmark", "obs_frame")
         if np.asarray(a).dtype.kind not in ("iu" if integer else "b"):
@@ -72,6 +73,7 @@ def check_window(x: WindowState, data: WindowData) -> None:
             "prior.J": (np.shape(p.J), (FRAME_DIM * F, FRAME_DIM * F)),
             "prior.r": (np.shape(p.r), (FRAME_DIM * F,)), "prior.poses_lin": (np.shape(p.poses_lin), (F, POSE_SIZE)),
             "prior.speed_bias_lin": (np.shape(p.speed_bias_lin), (F, SPEED_BIAS_DIM)),
+            "prior.in_prior": (np.shape(p.in_prior), (F,)),
             "T_bc": (np.shape(data.T_bc), (POSE_SIZE,)), "gravity": (np.shape(data.gravity), (3,)),
             "vis_sqrt_info": (np.shape(data.vis_sqrt_info), ())}
     for name, (got, exp) in want.items():

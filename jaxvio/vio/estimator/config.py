@@ -8,7 +8,8 @@ import dataclasses
 import numpy as np
 
 from ...solver import robust as _robust
-from ..problem import first_frame_prior
+from ..prior import first_frame_prior
+from ..problem import WindowProblem
 from .health import HealthConfig, check_health_config
 
 
@@ -76,6 +77,24 @@ class WindowConfig:
     # export each new frame's marginal covariance (15 x 15, jaxvio.vio.covariance) after its
     # solve: a Cholesky solve per frame on the solve's last linearization
     covariance: bool = True
+    # first-estimate Jacobians (WindowProblem.fej): the frames the marginalization prior holds
+    # are linearized at the point the prior was formed at, so the window keeps its four
+    # unobservable directions (x, y, z, yaw) instead of gaining spurious information on yaw.
+    # Off by default: on the 10-minute 5 Hz run the ATE grows from 0.38 m to 2.56 m with it
+    # (first estimates of frames 0.2 s apart are poor, and LM stops converging by ftol;
+    # README, "First-estimate Jacobians"); on the 30 Hz standard sequence it changes nothing
+    fej: bool = False
+    # what MARGIN_OLD does with the triangulated landmarks of the frame it removes, whose
+    # factors (every observation of them in the window) it puts into the prior:
+    # "rehost" (VINS-Mono): they move to the next frame that sees them with their depth
+    # transferred, and their observations in the window are used again, so that information is
+    # counted twice; "restart": they leave the window, and a track that goes on starts again as a
+    # new landmark from its next observation, so each observation is used once
+    landmark_handoff: str = "rehost"
+
+    def problem(self) -> WindowProblem:
+        """The :class:`jaxvio.vio.problem.WindowProblem` these settings describe."""
+        return WindowProblem(kernel=self.kernel, jacobians=self.jacobians, robust_mode=self.robust_mode, fej=self.fej)
 
     @property
     def frames(self) -> int:
@@ -112,8 +131,11 @@ def check_config(c: WindowConfig) -> None:
     if isinstance(c.ftol, bool) or not (isinstance(c.ftol, (int, float, np.floating)) and np.isfinite(c.ftol)
                                         and 0 <= c.ftol < 1):
         raise ValueError(f"WindowConfig.ftol must be a number in [0, 1), got {c.ftol!r}")
-    if not isinstance(c.covariance, bool):
-        raise ValueError(f"WindowConfig.covariance must be True or False, got {c.covariance!r}")
+    for name in ("covariance", "fej"):
+        if not isinstance(getattr(c, name), bool):
+            raise ValueError(f"WindowConfig.{name} must be True or False, got {getattr(c, name)!r}")
+    if c.landmark_handoff not in ("rehost", "restart"):
+        raise ValueError(f"WindowConfig.landmark_handoff must be 'rehost' or 'restart', got {c.landmark_handoff!r}")
     if c.jacobians not in ("analytic", "autodiff"):
         raise ValueError(f"WindowConfig.jacobians must be 'analytic' or 'autodiff', got {c.jacobians!r}")
     if c.robust_mode not in _robust.MODES:
@@ -123,7 +145,7 @@ def check_config(c: WindowConfig) -> None:
 
 
 def gauge_prior(c: WindowConfig, poses, speed_biases):
-    """The first frame's prior with the config's sigmas (:func:`jaxvio.vio.problem.first_frame_prior`:
+    """The first frame's prior with the config's sigmas (:func:`jaxvio.vio.prior.first_frame_prior`:
     position (3), yaw (1), biases (6) of frame 0; tilt and velocity where set)."""
     return first_frame_prior(c.frames, poses, speed_biases, position=c.prior_position_sigma, yaw=c.prior_yaw_sigma,
                              tilt=c.prior_tilt_sigma, velocity=c.prior_velocity_sigma,

@@ -35,9 +35,10 @@ from .. import observability as _observability
 from ..covariance import covariance_from_system_jit
 from ...lie import pose as _pose
 from ... import validate as _validate
-from ..problem import Prior, WindowData, WindowProblem, WindowState
+from ..prior import empty_prior
+from ..problem import WindowData, WindowState
 from ...solver import Status
-from ...factors.state_layout import FRAME_DIM, SPEED_BIAS_DIM
+from ...factors.state_layout import SPEED_BIAS_DIM
 from ..triangulation import camera_from_body
 from . import diagnostics as _diag
 from . import health as _health
@@ -95,13 +96,13 @@ class SlidingWindowEstimator:
         check_config(config)
         self.noise, self.T_bc, self.gravity = _inputs.sensors(noise, T_bc, gravity)
         self.cfg = config
-        self.problem = WindowProblem(kernel=config.kernel, jacobians=config.jacobians, robust_mode=config.robust_mode)
+        self.problem = config.problem()
         F, M = config.frames, config.max_landmarks
         self.F, self.M, self.K = F, M, config.observations
         self.poses, self.sbs, self.times = np.tile(_IDENTITY_POSE, (F, 1)), np.zeros((F, SPEED_BIAS_DIM)), np.full(F, np.nan)
         self.n = 0  # filled frame slots
         self.landmarks, self.imu = Landmarks.empty(M, F), ImuIntervals.empty(F, noise)
-        self.prior = Prior(np.zeros((FRAME_DIM * F,) * 2), np.zeros(FRAME_DIM * F), self.poses.copy(), self.sbs.copy())
+        self.prior = empty_prior(self.poses, self.sbs)
         self.online: list[FrameEstimate] = []
         self.final: list[FrameEstimate] = []
         self.diagnostics = _diag.Diagnostics()
@@ -270,6 +271,5 @@ def _window_data(est: SlidingWindowEstimator) -> tuple[WindowData, int]:
         obs_landmark=o_lm, obs_frame=o_fr, obs_uv=o_uv, obs_mask=o_mask,
         T_bc=np.array(est.T_bc, np.float64), gravity=np.array(est.gravity, np.float64),
         vis_sqrt_info=np.float64(est.cfg.vis_sqrt_info),
-        prior=Prior(*(np.array(a, np.float64) for a in (est.prior.J, est.prior.r, est.prior.poses_lin,
-                                                        est.prior.speed_bias_lin))),
+        prior=jax.tree_util.tree_map(np.array, est.prior),
     ), left_out

@@ -105,7 +105,14 @@ class Landmarks:
 
     def slide_oldest(self, n: int, cameras, cfg: WindowConfig) -> None:
         """Frame slot 0 leaves: its landmarks move to the next frame that sees them (freed
-        where none does), and every frame column shifts down by one."""
+        where none does), and every frame column shifts down by one.  With
+        ``cfg.landmark_handoff == "restart"`` its triangulated landmarks, whose every
+        observation went into the prior with it, are freed instead: their tracks start again
+        from their next observation."""
+        used = self.live & (self.host == 0) & self.active
+        if cfg.landmark_handoff == "restart":
+            for s in np.flatnonzero(used):
+                self.free(s)
         hosted = np.flatnonzero(self.live & (self.host == 0))
         later = self.seen[hosted, 1:n]
         seen = later.any(axis=1)

@@ -221,6 +221,8 @@ def slide_oldest(t: SlotTable, n, cameras, cfg: WindowConfig) -> SlotTable:
     """:meth:`Landmarks.slide_oldest`: slot 0's landmarks move to the next live frame that
     sees them (freed where none does); every frame column shifts down by one."""
     M, F = t.seen.shape
+    if cfg.landmark_handoff == "restart":  # their observations are in the prior: the tracks start again
+        t = free(t, t.live & (t.host == 0) & t.active)
     hosted = t.live & (t.host == 0)
     later = t.seen[:, 1:] & (jnp.arange(1, F) < n)[None, :]
     seen_later = later.any(axis=1)

@@ -35,7 +35,8 @@ from ... import imu as _imu
 from .. import marginalization as _marginalization
 from ..covariance import covariance_from_system
 from ...lie import pose as _pose
-from ..problem import Prior, WindowData, WindowProblem, WindowState
+from ..prior import Prior
+from ..problem import WindowData, WindowProblem, WindowState
 from ...solver import xla_options as _xla_options
 from ...factors.state_layout import FRAME_DIM, POSE_SIZE, SPEED_BIAS_DIM
 from ..triangulation import camera_from_body
@@ -66,7 +67,7 @@ class StepSpec:
         if isinstance(interval_samples, bool) or not isinstance(interval_samples, int) or interval_samples < 2:
             raise ValueError(f"interval_samples must be an integer >= 2, got {interval_samples!r}")
         propagation = "independent" if noise.mode == "vins" else "correlated"
-        problem = WindowProblem(kernel=config.kernel, jacobians=config.jacobians, robust_mode=config.robust_mode)
+        problem = config.problem()
         return cls(config, problem, propagation, interval_samples)
 
 
