@@ -101,9 +101,9 @@ def gtsam_peer(what: str):
 
 
 def add_estimator_options(ap) -> None:
-    """The estimator choices the accuracy and consistency benchmarks share: ``--no-fej``
-    (re-linearize at the estimate) and ``--handoff`` (``WindowConfig.landmark_handoff``)."""
-    ap.add_argument("--no-fej", action="store_true", help="no first-estimate Jacobians (re-linearize at the estimate)")
+    """The estimator choices the accuracy and consistency benchmarks share: ``--fej``
+    (first-estimate Jacobians, ``WindowConfig.fej``) and ``--handoff`` (``WindowConfig.landmark_handoff``)."""
+    ap.add_argument("--fej", action="store_true", help="first-estimate Jacobians (default: re-linearize at the estimate)")
     ap.add_argument("--handoff", choices=("rehost", "restart"), default="rehost",
                     help="MARGIN_OLD's landmarks: re-hosted as VINS-Mono (default) or restarted (each observation "
                          "used once)")
@@ -111,4 +111,4 @@ def add_estimator_options(ap) -> None:
 
 def estimator_options(args) -> dict:
     """``WindowConfig`` keywords from :func:`add_estimator_options`' arguments."""
-    return dict(fej=not args.no_fej, landmark_handoff=args.handoff)
+    return dict(fej=args.fej, landmark_handoff=args.handoff)
