@@ -15,10 +15,10 @@ with ``E_k`` the 15 columns of the identity that pick frame ``k``.
 
 The gauge (x, y, z, yaw) is held by the window's prior, the first frame's stiff prior
 carried through every marginalization; without it ``S`` would be singular.  With
-first-estimate Jacobians (``WindowProblem(fej=True)``, the estimator's default) ``H`` is
-the solve's own information at its Jacobian point, which adds nothing along those
-directions beyond that prior; re-linearized at the estimate it would gain spurious
-information on yaw.  The NEES study (``jaxvio bench nees``) measures how honest this
+first-estimate Jacobians (``WindowConfig(fej=True)``) ``H`` is the solve's own
+information at its Jacobian point, which adds nothing along those directions beyond that
+prior; re-linearized at the estimate (the default) it gains spurious information on yaw
+(``tests/test_fej.py``).  The NEES study (``jaxvio bench nees``) measures how honest this
 covariance is.
 """
 

@@ -92,7 +92,8 @@ def marginalize_frame(problem: WindowProblem, x: WindowState, data: WindowData, 
     (MARGIN_SECOND_NEW).  Empty slots carry an identity block in ``linearize`` (to keep
     the solve regular); it is no information and is masked out first.  Returns the
     :class:`~jaxvio.vio.prior.Prior` over the other frames, moved down one slot in order,
-    linearized at ``x``; its last slot is empty.
+    linearized at ``x`` (with ``problem.fej`` at ``problem.jacobian_point``); its last slot
+    is empty.
     """
     F, m = x.poses.shape[0], FRAME_DIM
     if not 0 <= frame < F:
@@ -155,6 +156,8 @@ def marginalize_oldest(problem: WindowProblem, x: WindowState, data: WindowData,
     so its later observations enter the prior again at the next slide.  That counts
     visual information more than once, but it is what carries the map from window to
     window: leaving the still-tracked landmarks out of the prior (only IMU in it) gave
-    an ATE of 5.5 m instead of 0.03-0.06 m on the standard sequence.
+    an ATE of 5.5 m instead of 0.03-0.06 m on the standard sequence.  The estimator's
+    ``WindowConfig(landmark_handoff="restart")`` frees them instead (each observation used
+    once), at 2.3× the ATE (README).
     """
     return marginalize_frame(problem, x, data, 0, eps, factors=True)

@@ -109,9 +109,8 @@ class Landmarks:
         ``cfg.landmark_handoff == "restart"`` its triangulated landmarks, whose every
         observation went into the prior with it, are freed instead: their tracks start again
         from their next observation."""
-        used = self.live & (self.host == 0) & self.active
         if cfg.landmark_handoff == "restart":
-            for s in np.flatnonzero(used):
+            for s in np.flatnonzero(self.live & (self.host == 0) & self.active):
                 self.free(s)
         hosted = np.flatnonzero(self.live & (self.host == 0))
         later = self.seen[hosted, 1:n]
