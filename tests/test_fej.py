@@ -41,7 +41,7 @@ def _linearized_window(fej: bool):
     assert est.diagnostics.slides.count("M") >= 10  # the prior has been re-formed many times
     sys_, _ = est.problem.linearize(x, d)
     S = np.asarray(sys_.reduced(np.zeros(sys_.b.shape[0]))[0])
-    at = est.problem.jacobian_point(x, d) if fej else x
+    at = est.problem.jacobian_point(x, d)
     live = np.repeat(np.arange(est.F) < est.n, FRAME_DIM)
     return S[np.ix_(live, live)], np.asarray(at.poses)[: est.n], np.asarray(at.speed_bias)[: est.n]
 

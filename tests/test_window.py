@@ -357,7 +357,7 @@ def test_margin_second_new_prior_is_the_schur_complement_of_the_prior(which, fej
     x, d = est.state(), est.window_data()
     prob, F, m = dataclasses.replace(est.problem, fej=fej), est.F, FRAME_DIM
     x = frames_moved(est, x, 0.05, seed=2)
-    x_at = prob.jacobian_point(x, d) if fej else x  # where the stored prior is linearized
+    x_at = prob.jacobian_point(x, d)  # where the stored prior is linearized
     c = F - 2
     assert est.n == F - 1 and np.abs(np.asarray(d.prior.J)).max() > 0  # slot c is the newest live frame
     on_c = np.abs(np.asarray(d.prior.J)[:, m * c: m * (c + 1)]).max()

@@ -105,7 +105,7 @@ def marginalize_frame(problem: WindowProblem, x: WindowState, data: WindowData, 
     ki = (m * others[:, None] + np.arange(m)).reshape(-1)
     # the new prior's linearization point: the estimate, or with first-estimate Jacobians the
     # old prior's point for the frames it held (problem.linearize evaluates there too)
-    x_lin = problem.jacobian_point(x, data) if problem.fej else x
+    x_lin = problem.jacobian_point(x, data)
     poses_lin = jnp.concatenate([x_lin.poses[others], _pose.identity()[None]], axis=0)
     sb_lin = jnp.concatenate([x_lin.speed_bias[others], jnp.zeros((1, SPEED_BIAS_DIM))], axis=0)
     held = data.prior.in_prior[others]

@@ -273,7 +273,7 @@ def window_observability(est, *, typical: dict | None = None, null_tol: float = 
     t = np.concatenate([np.tile(np.repeat([mags[b] for b in BLOCKS], 3), F),
                         mags["inverse_depth"] * np.maximum(np.abs(lam), 1e-12)])[idx]
     # the directions at the point the window is linearized at (first estimates where FEJ holds them)
-    at = est.problem.jacobian_point(x, data) if est.problem.fej else x
+    at = est.problem.jacobian_point(x, data)
     dirs = named_directions(np.asarray(at.poses), np.asarray(at.speed_bias), lam, n, has_info, np.asarray(est.gravity))
     named = {k: dirs[k][idx] for k in NAMED}
     win = analyse(H_win[np.ix_(idx, idx)], t, dirs["gauge"][idx], named, block, null_tol=null_tol)

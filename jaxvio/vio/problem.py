@@ -343,10 +343,11 @@ class WindowProblem:
             return data.prior.J
         return _scale_rotation_columns(data.prior.J, self.prior_rotation_blocks(x, data))
 
-    @staticmethod
-    def jacobian_point(x: WindowState, data: WindowData) -> WindowState:
-        """The point of first-estimate Jacobians: ``x`` with every frame the prior holds
-        (``Prior.in_prior``) at the prior's linearization point."""
+    def jacobian_point(self, x: WindowState, data: WindowData) -> WindowState:
+        """Where the window's Jacobians are taken: ``x``, or with ``fej`` ``x`` with every
+        frame the prior holds (``Prior.in_prior``) at the prior's linearization point."""
+        if not self.fej:
+            return x
         p = data.prior
         hold = p.in_prior[:, None]
         return WindowState(jnp.where(hold, p.poses_lin, x.poses), jnp.where(hold, p.speed_bias_lin, x.speed_bias),
