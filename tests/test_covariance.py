@@ -87,3 +87,20 @@ def test_frame_covariance_of_an_empty_slot_is_nan_and_flagged(window):
     data = dataclasses.replace(data, frame_mask=np.arange(x.poses.shape[0]) < n - 1)  # slot n - 1 emptied
     cov, ok = frame_covariance_jit(WindowProblem(), x, data, n - 1)
     assert not bool(ok) and np.all(np.isnan(np.asarray(cov)))
+
+
+def test_a_failed_solve_gives_a_nan_covariance(monkeypatch):
+    """After a failed solve the estimator keeps its previous state, and the frame's
+    covariance is NaN (15 × 15), not that of a state it did not keep."""
+    from jaxvio.vio.estimator import SlidingWindowEstimator
+    from jaxvio.vio.estimator import estimator as _estimator
+
+    monkeypatch.setattr(_estimator, "solve_failed", lambda res: True)
+    seq = sim.simulate(duration=0.2, seed=3)
+    est = SlidingWindowEstimator(seq.imu_noise_model(), seq.T_bc, CFG, gravity=seq.gravity)
+    est.initialize(seq.t_cam[0], np.asarray(seq.body_poses)[0], seq.speed_bias(0))
+    for j in (1, 2):
+        est.add_frame(seq.t_cam[j], seq.imu_segment(seq.t_cam[j - 1], seq.t_cam[j]), *seq.frame(j))
+    assert est.diagnostics.failed == 2
+    for f in est.online[1:]:
+        assert f.covariance.shape == (FRAME_DIM, FRAME_DIM) and np.all(np.isnan(f.covariance))

@@ -38,7 +38,7 @@ from ... import validate as _validate
 from ..prior import empty_prior
 from ..problem import WindowData, WindowState
 from ...solver import Status
-from ...factors.state_layout import SPEED_BIAS_DIM
+from ...factors.state_layout import FRAME_DIM, SPEED_BIAS_DIM
 from ..triangulation import camera_from_body
 from . import diagnostics as _diag
 from . import health as _health
@@ -215,9 +215,10 @@ class SlidingWindowEstimator:
         log.active_landmarks.append(int(self.landmarks.active.sum()))
         if not self.cfg.covariance:
             return None
+        if failed:  # no covariance of a state the estimator did not keep
+            return np.full((FRAME_DIM, FRAME_DIM), np.nan)
         # a copy: np.asarray of a device array can be a view that keeps the device buffer alive
-        cov = np.array(covariance_from_system_jit(res.system, self.n - 1, data.frame_mask)[0])
-        return np.full_like(cov, np.nan) if failed else cov
+        return np.array(covariance_from_system_jit(res.system, self.n - 1, data.frame_mask)[0])
 
     def _slide(self, keyframe: bool) -> str:
         """Slide the full window: marginalize the oldest frame when the second-newest is a
