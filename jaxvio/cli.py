@@ -269,6 +269,9 @@ def main(argv=None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
+    from .solver.xla_options import single_threaded_blas
+
+    single_threaded_blas()  # XLA's LAPACK calls (eigh, svd …): OpenBLAS's own threads only fight XLA's
     try:
         return int(args.func(args) or 0)
     except (ValueError, TypeError, FileNotFoundError) as e:

@@ -7,17 +7,28 @@ process creates, the xdist workers and every subprocess inherit through
 ``JAX_COMPILATION_CACHE_DIR`` and that is removed at the end, compiles each of them
 once.  A cache the caller has set already is used as it is and kept.  The long tests
 are collected first (:func:`pytest_collection_modifyitems`).
+
+BLAS runs single-threaded: ``OPENBLAS_NUM_THREADS=1`` for the xdist workers and every
+subprocess, which inherit it (set before they start), and ``threadpoolctl`` for this
+process, which may have loaded OpenBLAS already.  With two workers on two cores,
+OpenBLAS's own threads made each small ``eigh`` in an XLA program ~100× slower
+(:mod:`jaxvio.solver.xla_options`).
 """
 
 import os
 import shutil
 import tempfile
 
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
 import jax
 import numpy as np
 import pytest
 
 import jaxvio  # noqa: F401  (enables float64)
+from jaxvio.solver.xla_options import single_threaded_blas
+
+single_threaded_blas()
 
 _CACHE_ENV = "JAX_COMPILATION_CACHE_DIR"
 _OWN_CACHE = None

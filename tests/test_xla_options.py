@@ -64,3 +64,17 @@ def test_fast_compile_options_extend_the_solver_options():
     assert fast is None or fast.items() <= xla_options.FAST_COMPILE_OPTIONS.items()
     f = xla_options.fast_compile_jit(lambda a: jnp.cos(a) * 2.0)
     np.testing.assert_allclose(np.asarray(f(jnp.arange(4.0))), 2.0 * np.cos(np.arange(4.0)), rtol=1e-15)
+
+
+def test_single_threaded_blas_caps_scipys_openblas_which_xlas_lapack_calls_use():
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    jnp.linalg.eigh(jnp.eye(3)).eigenvalues.block_until_ready()  # jaxlib's LAPACK kernels loaded
+    with threadpool_limits(limits=2, user_api="blas"):  # two threads (the suite runs with one)
+        limits = xla_options.single_threaded_blas()
+        try:
+            blas = [i for i in threadpool_info() if i["user_api"] == "blas"]
+            assert blas  # (pip wheels: NumPy's and SciPy's OpenBLAS; SciPy's is jaxlib's LAPACK)
+            assert all(i["num_threads"] == 1 for i in blas), blas
+        finally:
+            limits.restore_original_limits()

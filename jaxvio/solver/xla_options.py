@@ -21,7 +21,14 @@ ran slower (medians 1.14 and 1.04 s against 0.91 and 0.84 s), so BAL keeps
 
 Each option exists only in some jaxlib versions, and an unknown option is an error, so
 :func:`cpu_options` asks this jaxlib once per option (compiling a one-op program) and
-keeps the options it understands (``None`` where it understands none)."""
+keeps the options it understands (``None`` where it understands none).
+
+XLA's CPU LAPACK calls (``eigh``, ``svd``, ``qr`` …: the marginalization's eigendecomposition,
+the batched solves' fallbacks) run in SciPy's OpenBLAS, which starts its own threads
+beside XLA's.  On a busy machine the two pools fight: measured on this 2-core CPU with
+the test suite running beside it, one 90 × 90 ``jnp.linalg.eigh`` took 119 ms with
+OpenBLAS's default 2 threads and 0.9 ms with one.  :func:`single_threaded_blas` caps it
+(the ``jaxvio`` command does so at start; the test suite sets ``OPENBLAS_NUM_THREADS=1``)."""
 
 from __future__ import annotations
 
@@ -30,7 +37,7 @@ import functools
 import jax
 import jax.numpy as jnp
 
-__all__ = ["FAST_COMPILE_OPTIONS", "SOLVER_OPTIONS", "cpu_options", "fast_compile_jit", "jit"]
+__all__ = ["FAST_COMPILE_OPTIONS", "SOLVER_OPTIONS", "cpu_options", "fast_compile_jit", "jit", "single_threaded_blas"]
 
 #: The options the solver loops are compiled with, where this jaxlib knows them.
 SOLVER_OPTIONS = {"xla_cpu_experimental_ynn_fusion_type": ""}
@@ -104,3 +111,20 @@ class jit:
 
 #: :class:`jit` with :data:`FAST_COMPILE_OPTIONS`.
 fast_compile_jit = functools.partial(jit, options=FAST_COMPILE_OPTIONS)
+
+
+def single_threaded_blas():
+    """Limit the BLAS libraries of this process to one thread each (``threadpoolctl``),
+    SciPy's OpenBLAS included, which XLA's CPU LAPACK calls use (loaded here first, as
+    JAX would on its first LAPACK call).  Returns the ``threadpool_limits`` object; its
+    ``restore_original_limits()`` undoes it.  Small dense factorizations gain nothing from
+    threads, and on a loaded machine OpenBLAS's threads slow them a hundredfold (see the
+    module docstring)."""
+    from threadpoolctl import threadpool_limits
+
+    try:
+        import scipy.linalg  # noqa: F401  (SciPy's OpenBLAS, the one jaxlib's LAPACK kernels call)
+    except ImportError:  # no SciPy: nothing of it to limit
+        pass
+
+    return threadpool_limits(limits=1, user_api="blas")
