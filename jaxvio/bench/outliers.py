@@ -1,7 +1,7 @@
 """Gross visual outliers: what the robust kernels and the reprojection gate each do.
 
     jaxvio bench outliers [--duration 20] [--fractions 0 0.1 0.2 0.3] [--seed 0]
-                          [--kernels cauchy huber l2] [--gates on off chi2]
+                          [--kernels cauchy huber l2] [--gates chi2 on off]
 
 (``python scripts/outlier_study.py`` is the same entry point.)
 
@@ -11,15 +11,16 @@ image (``outlier_fraction``; the same seed, so the clean observations and the IM
 identical across fractions).  The estimator (``jaxvio.runs.vio_run.run_frames``, default
 ``WindowConfig`` otherwise) runs with each kernel on the visual factors — Cauchy
 (c = 1, the default), Huber (c = 1), plain L2; c in whitened units, 1 = 1.5 px — and
-with the reprojection gate on (``max_reprojection`` = 3 px, the default: it screens
-triangulation and drops landmarks whose mean reprojection error exceeds it after each
-solve) or off (``max_reprojection = inf``: the kernel alone), or on with the
-per-observation chi-square test (``chi2``: ``outlier_chi2 = 5.99``, the 95 % quantile of
-chi²(2): single observations above it leave their track after each solve, and
-triangulation drops its worst view while one fails the 3 px gate).  Each run prints one
+one of three gates: ``chi2``, the default (``outlier_chi2 = 5.99``, the 95 % quantile of
+chi²(2): after each solve single observations above it leave their track, a landmark
+whose median reprojection error exceeds ``max_reprojection`` = 3 px is dropped, and
+triangulation drops its worst view while one fails the 3 px gate); ``on``, VINS-Mono's
+whole-landmark gate (``outlier_chi2 = None``: the 3 px gate screens triangulation and
+drops landmarks whose *mean* error exceeds it); ``off`` (``max_reprojection = inf``, no
+chi-square test: the kernel alone).  Each run prints one
 Markdown row as it finishes; at the end a table of the online ATE RMSE (4-DoF
 alignment) per kernel and gate, with the ratio to that configuration's clean run.
-Each run takes ~1 minute (2-core CPU); the full grid is 24 runs.
+Each run takes ~1 minute (2-core CPU); the full grid (3 kernels × 3 gates × 4 fractions) is 36 runs.
 """
 
 from __future__ import annotations
@@ -37,7 +38,8 @@ from ..vio.estimator import WindowConfig
 
 KERNELS = {"cauchy": robust.Cauchy(1.0), "huber": robust.Huber(1.0), "l2": robust.L2()}
 CHI2_95 = 5.99  # 95 % quantile of chi-square with 2 degrees of freedom
-GATES = {"on": dict(), "off": dict(max_reprojection=np.inf), "chi2": dict(outlier_chi2=CHI2_95)}
+GATES = {"chi2": dict(outlier_chi2=CHI2_95), "on": dict(outlier_chi2=None),
+         "off": dict(max_reprojection=np.inf, outlier_chi2=None)}
 
 
 def run_one(seq, kernel: str, gate: str, base: WindowConfig = WindowConfig(), gates=GATES) -> dict:
@@ -61,7 +63,7 @@ def main(argv=None):
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--chi2", type=float, default=CHI2_95, help="threshold of the chi2 gate (default 5.99)")
     ap.add_argument("--kernels", nargs="+", default=list(KERNELS), choices=list(KERNELS))
-    ap.add_argument("--gates", nargs="+", default=["on", "off"], choices=list(GATES))
+    ap.add_argument("--gates", nargs="+", default=["chi2", "on", "off"], choices=list(GATES))
     a = ap.parse_args(argv)
     gates = {**GATES, "chi2": dict(outlier_chi2=a.chi2)}
     print(f"standard sequence, {a.duration:g} s, seed {a.seed}; outliers uniform over the image\n")

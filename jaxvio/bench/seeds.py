@@ -1,7 +1,7 @@
 """Accuracy of the sliding-window VIO over several noise seeds of the standard sequence.
 
     jaxvio bench seeds [--seeds 0 1 2 3 4] [--duration 20] [--iterations 10] [--batch]
-                       [--outliers 0.3] [--chi2 5.99]
+                       [--outliers 0.3] [--chi2 Q | --chi2 off]
 
 (``python scripts/run_vio_sim.py`` is the same entry point.)  
 ``jaxvio demo`` runs seed 0; this benchmark runs the same pipeline
@@ -15,9 +15,10 @@ it), initialized from the first ground-truth state.
 function, ``lax.scan`` over the frames and ``lax.map`` over the seeds
 (``jaxvio.vio.estimator.scan.run_batch``); it makes the same decisions as the frame-by-frame
 estimator.  ``--outliers F`` replaces a fraction ``F`` of the observations by gross
-outliers (``sim.simulate(outlier_fraction=F)``); ``--chi2 Q`` turns on the
-per-observation chi-square gate (``WindowConfig(outlier_chi2=Q)``; 5.99 is chi²(2)'s 95 %
-quantile).  Its solve times are not measured one by one; the wall column is the batch's
+outliers (``sim.simulate(outlier_fraction=F)``); ``--chi2 Q`` sets the
+per-observation chi-square gate's threshold (``WindowConfig(outlier_chi2=Q)``; the default
+5.99 is chi²(2)'s 95 % quantile) and ``--chi2 off`` leaves only VINS-Mono's whole-landmark
+gate.  Its solve times are not measured one by one; the wall column is the batch's
 time divided by the number of seeds.
 """
 
@@ -46,6 +47,16 @@ def _batched(seeds, duration, cfg, outliers):
             for b, q in enumerate(seqs)]
 
 
+def _chi2(text: str) -> float | None:
+    """``--chi2``: a positive threshold, or ``off`` (``None``)."""
+    if text.lower() == "off":
+        return None
+    q = float(text)
+    if not q > 0:
+        raise argparse.ArgumentTypeError(f"must be positive or 'off', got {text}")
+    return q
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(prog="jaxvio bench seeds", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -54,7 +65,9 @@ def main(argv=None):
     ap.add_argument("--iterations", type=int, default=WindowConfig().max_iterations)
     ap.add_argument("--batch", action="store_true", help="all seeds in one compiled call (lax.scan + lax.map)")
     ap.add_argument("--outliers", type=float, default=0.0, help="fraction of observations replaced by outliers")
-    ap.add_argument("--chi2", type=float, default=None, help="per-observation chi-square gate (e.g. 5.99)")
+    ap.add_argument("--chi2", type=_chi2, default=WindowConfig().outlier_chi2,
+                    help=f"per-observation chi-square gate (default {WindowConfig().outlier_chi2}); 'off': only "
+                         "VINS-Mono's whole-landmark gate")
     common.add_estimator_options(ap)
     a = ap.parse_args(argv)
     cfg = WindowConfig(max_iterations=a.iterations, outlier_chi2=a.chi2, **common.estimator_options(a))

@@ -43,11 +43,12 @@ class WindowConfig:
     min_parallax: float = 10.0 / 460.0  # [rad] between the extreme rays before a landmark is triangulated
     min_views: int = 3  # observations needed to triangulate
     max_reprojection: float = 3.0 / 460.0  # triangulation / outlier gate on the normalized plane (3 px)
-    # per-observation chi-square gate on the whitened visual residual s = |r|^2 (5.99: the 95 %
-    # quantile of chi2(2), 3.7 px at 1.5 px sigma).  After each solve an observation above it
-    # leaves its track; triangulation drops its worst view while a view fails max_reprojection.
-    # None (default): off, only whole landmarks are dropped (VINS-Mono)
-    outlier_chi2: float | None = None
+    # per-observation chi-square gate on the whitened visual residual s = |r|^2 (5.99, the default:
+    # the 95 % quantile of chi2(2), 3.7 px at 1.5 px sigma).  After each solve an observation above
+    # it leaves its track and a landmark whose median error exceeds max_reprojection is dropped;
+    # triangulation drops its worst view while a view fails max_reprojection.  None: VINS-Mono's
+    # gate instead, which drops a whole landmark whose mean error exceeds max_reprojection
+    outlier_chi2: float | None = 5.99
     min_depth: float = 0.1
     max_depth: float = 200.0
     prior_position_sigma: float = 1e-3  # gauge prior on the first frame [m]
