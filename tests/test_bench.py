@@ -78,3 +78,20 @@ def test_nist_without_scipy_runs_jaxvio_alone(tmp_path):
     header = next(line for line in r.stdout.splitlines() if line.startswith("| problem | difficulty"))
     assert "LM nielsen" in header and "MINPACK" not in header
     assert "| Misra1a | Lower | 1 |" in r.stdout
+
+
+def test_estimator_options_give_the_chi2_gate_by_default_and_off_on_request():
+    import argparse
+
+    from jaxvio.bench import common
+    from jaxvio.vio.estimator import WindowConfig
+
+    ap = argparse.ArgumentParser()
+    common.add_estimator_options(ap)
+    assert common.estimator_options(ap.parse_args([]))["outlier_chi2"] == WindowConfig().outlier_chi2 == 5.99
+    assert common.estimator_options(ap.parse_args(["--chi2", "off"]))["outlier_chi2"] is None
+    assert common.estimator_options(ap.parse_args(["--chi2", "9.21"]))["outlier_chi2"] == 9.21
+    WindowConfig(**common.estimator_options(ap.parse_args(["--chi2", "off", "--fej"])))  # valid keywords
+    for bad in ("-1", "0", "nan", "none"):
+        with pytest.raises(SystemExit):
+            ap.parse_args(["--chi2", bad])

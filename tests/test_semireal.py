@@ -13,6 +13,7 @@ import pytest
 
 import jaxvio  # noqa: F401  (float64)
 from jaxvio.lie import pose, so3
+from jaxvio.lie.interpolation import interpolate_poses, interpolate_rows
 from jaxvio.runs import vio_run as runs, semireal, semireal_features, semireal_frames
 from jaxvio import sim
 from jaxvio.datasets import euroc
@@ -164,14 +165,14 @@ def test_interpolate_poses_is_slerp():
     q0 = np.asarray(so3.exp(np.array([0.3, -0.1, 0.2])))
     q1 = np.asarray(so3.mul(q0, so3.exp(0.8 * axis)))
     P = np.array([np.r_[0.0, 0.0, 0.0, q0], np.r_[2.0, -4.0, 1.0, -q1]])  # -q1: the same rotation, other sign
-    out = semireal_frames.interpolate_poses([1.0, 3.0], P, [1.0, 1.5, 3.0])
+    out = interpolate_poses([1.0, 3.0], P, [1.0, 1.5, 3.0])
     np.testing.assert_allclose(out[0], P[0], atol=1e-15)
     np.testing.assert_allclose(out[1, :3], [0.5, -1.0, 0.25])
     np.testing.assert_allclose(out[1, 3:], so3.mul(q0, so3.exp(0.2 * axis)), atol=1e-14)  # a quarter of the angle
     rel = so3.mul(so3.conj(q1), out[2, 3:])
     assert abs(abs(float(rel[0])) - 1.0) < 1e-14
     with pytest.raises(ValueError, match="no extrapolation"):
-        semireal_frames.interpolate_poses([1.0, 3.0], P, [3.5])
+        interpolate_poses([1.0, 3.0], P, [3.5])
 
 
 def test_frame_times_on_the_shipped_segment(segment):
@@ -384,3 +385,17 @@ def test_static_initialization_refuses_a_first_frame_in_motion(segment):
         semireal.run_sequence(segment, init="static", start="motion")
     with pytest.raises(ValueError, match=r"init must be one of \('groundtruth', 'static', 'auto'\)"):
         semireal.run_sequence(segment, init="imu")
+
+
+def test_interpolate_rows_is_linear_between_samples_and_refuses_to_extrapolate():
+    t_src = np.array([0.0, 1.0, 3.0])
+    x = np.array([[0.0, 10.0], [2.0, 10.0], [6.0, -10.0]])
+    out = interpolate_rows(t_src, x, [0.0, 0.5, 2.0, 3.0])
+    np.testing.assert_allclose(out, [[0.0, 10.0], [1.0, 10.0], [4.0, 0.0], [6.0, -10.0]], atol=1e-15)
+    for bad in ([3.5], [-0.1], [np.nan]):
+        with pytest.raises(ValueError, match="no extrapolation"):
+            interpolate_rows(t_src, x, bad)
+    with pytest.raises(ValueError, match="strictly increasing"):
+        interpolate_rows([0.0, 0.0, 1.0], x, [0.5])
+    with pytest.raises(ValueError, match="samples must be"):
+        interpolate_rows(t_src, x[:2], [0.5])

@@ -552,3 +552,21 @@ def test_estimator_normalizes_a_nearly_unit_extrinsic_quaternion(seq):
     with pytest.warns(UserWarning, match="T_bc quaternion"):
         est = SlidingWindowEstimator(seq.imu_noise_model(), T, CFG, gravity=seq.gravity)
     assert abs(np.linalg.norm(est.T_bc[3:]) - 1.0) < 1e-15
+
+
+def test_frame_minus_over_a_batch_of_frames_equals_it_frame_by_frame_and_inverts_the_retraction(rng):
+    from conftest import random_quat
+    from jaxvio.lie import pose as _pose
+    from jaxvio.vio.problem import frame_minus
+
+    n = 6
+    poses0 = np.concatenate([rng.normal(size=(n, 3)), random_quat(rng, n)], axis=1)
+    sb0 = rng.normal(size=(n, 9))
+    dx = 0.3 * rng.normal(size=(n, 15))
+    poses = np.asarray(_pose.plus(poses0, dx[:, :6]))
+    sb = sb0 + dx[:, 6:]
+    batched = np.asarray(frame_minus(poses, sb, poses0, sb0))
+    one_by_one = np.stack([np.asarray(frame_minus(*a)) for a in zip(poses, sb, poses0, sb0)])
+    assert batched.shape == (n, 15)
+    np.testing.assert_array_equal(batched, one_by_one)
+    np.testing.assert_allclose(batched, dx, atol=1e-12)  # x0 ⊞ (x ⊟ x0) = x, and back

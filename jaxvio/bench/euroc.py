@@ -43,7 +43,8 @@ import numpy as np
 
 from ..datasets import sequence
 from ..lie import so3
-from ..runs import semireal, semireal_features, semireal_frames
+from ..lie.interpolation import interpolate_poses, interpolate_rows
+from ..runs import semireal, semireal_features
 from ..vio.estimator import WindowConfig
 
 #: the source checkout this package sits in (when it does)
@@ -76,8 +77,8 @@ def gravity_at_rest(seq, t_max: float = 3.0, speed: float = 0.02) -> dict:
     lo, hi = gt.t[still][0], gt.t[still][-1]
     sel = (seq.imu.t >= lo) & (seq.imu.t <= hi)
     t = seq.imu.t[sel]
-    q = semireal_frames.interpolate_poses(gt.t, gt.poses, t)[:, 3:]
-    ba = semireal_frames.interpolate_rows(gt.t, gt.bias_acc, t) if gt.bias_acc is not None else np.zeros((t.size, 3))
+    q = interpolate_poses(gt.t, gt.poses, t)[:, 3:]
+    ba = interpolate_rows(gt.t, gt.bias_acc, t) if gt.bias_acc is not None else np.zeros((t.size, 3))
     g = np.asarray(_rotate(q, seq.imu.acc[sel] - ba)).mean(axis=0)
     return {"n": int(t.size), "span": (float(lo), float(hi)), "g": g, "norm": float(np.linalg.norm(g)),
             "horizontal": float(np.linalg.norm(g[:2])),
@@ -97,12 +98,11 @@ def gyro_time_offset(seq, max_offset: float = 0.03, step: float = 2.5e-4) -> dic
     bg = np.zeros((dt.size, 3)) if fit_bias else 0.5 * (gt.bias_gyro[:-1] + gt.bias_gyro[1:])
     # cumulative integral of the gyro (trapezoid), for interval means at any shift
     C = np.concatenate([np.zeros((1, 3)), np.cumsum(0.5 * (imu.gyro[1:] + imu.gyro[:-1]) * np.diff(imu.t)[:, None], 0)])
-    interp = lambda x: np.stack([np.interp(x, imu.t, C[:, i]) for i in range(3)], axis=1)  # noqa: E731
     offsets = np.arange(-max_offset, max_offset + step / 2, step)
     ok = (gt.t[:-1] - max_offset > imu.t[0]) & (gt.t[1:] + max_offset < imu.t[-1])
     rms = []
     for d in offsets:
-        e = (interp(gt.t[1:][ok] + d) - interp(gt.t[:-1][ok] + d)) / dt[ok, None] - bg[ok] - w_gt[ok]
+        e = (interpolate_rows(imu.t, C, gt.t[1:][ok] + d) - interpolate_rows(imu.t, C, gt.t[:-1][ok] + d)) / dt[ok, None] - bg[ok] - w_gt[ok]
         if fit_bias:
             e = e - e.mean(axis=0)
         rms.append(np.sqrt(np.mean(np.sum(e**2, axis=1))))

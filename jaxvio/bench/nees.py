@@ -1,6 +1,6 @@
 """Consistency of the VIO's covariance: NEES over Monte Carlo runs of the standard sequence.
 
-    jaxvio bench nees [--runs 20] [--duration 20] [--batch] [--plot nees.png]
+    jaxvio bench nees [--runs 20] [--duration 20] [--batch] [--plot nees.png] [--chi2 Q | off] [--fej]
 
 Each run is one noise seed (0, 1, …) of the standard simulated sequence, through the
 compiled estimator step (``jaxvio.vio.estimator.scan``, the same estimator as ``jaxvio
@@ -80,8 +80,8 @@ def main(argv=None):
     if a.runs < 10:
         raise SystemExit("--runs must be at least 10 (the band of the average NEES needs runs · 3 >= 30)")
     cfg = WindowConfig(**common.estimator_options(a))
-    print(f"standard sequence, {a.duration:g} s, default noise, WindowConfig with FEJ {cfg.fej} and landmark handoff "
-          f"{cfg.landmark_handoff}; {a.runs} runs (seeds 0-{a.runs - 1})"
+    print(f"standard sequence, {a.duration:g} s, default noise, WindowConfig with FEJ {cfg.fej}, landmark handoff "
+          f"{cfg.landmark_handoff} and chi-square gate {cfg.outlier_chi2}; {a.runs} runs (seeds 0-{a.runs - 1})"
           f"{', batched' if a.batch else ''}\n")
     t0 = time.perf_counter()
     done = _runs(a.runs, a.duration, cfg, a.batch)

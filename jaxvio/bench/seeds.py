@@ -47,16 +47,6 @@ def _batched(seeds, duration, cfg, outliers):
             for b, q in enumerate(seqs)]
 
 
-def _chi2(text: str) -> float | None:
-    """``--chi2``: a positive threshold, or ``off`` (``None``)."""
-    if text.lower() == "off":
-        return None
-    q = float(text)
-    if not q > 0:
-        raise argparse.ArgumentTypeError(f"must be positive or 'off', got {text}")
-    return q
-
-
 def main(argv=None):
     ap = argparse.ArgumentParser(prog="jaxvio bench seeds", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -65,12 +55,9 @@ def main(argv=None):
     ap.add_argument("--iterations", type=int, default=WindowConfig().max_iterations)
     ap.add_argument("--batch", action="store_true", help="all seeds in one compiled call (lax.scan + lax.map)")
     ap.add_argument("--outliers", type=float, default=0.0, help="fraction of observations replaced by outliers")
-    ap.add_argument("--chi2", type=_chi2, default=WindowConfig().outlier_chi2,
-                    help=f"per-observation chi-square gate (default {WindowConfig().outlier_chi2}); 'off': only "
-                         "VINS-Mono's whole-landmark gate")
     common.add_estimator_options(ap)
     a = ap.parse_args(argv)
-    cfg = WindowConfig(max_iterations=a.iterations, outlier_chi2=a.chi2, **common.estimator_options(a))
+    cfg = WindowConfig(max_iterations=a.iterations, **common.estimator_options(a))
     print(f"standard sequence, {a.duration:g} s, default noise, outlier fraction {a.outliers:g}; window "
           f"{cfg.window_size} + 1, {cfg.max_iterations} LM iterations, chi-square gate {cfg.outlier_chi2}, "
           f"FEJ {cfg.fej}, landmark handoff {cfg.landmark_handoff}\n")

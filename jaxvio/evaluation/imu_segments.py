@@ -35,6 +35,7 @@ import math
 
 import numpy as np
 
+from ..lie.interpolation import interpolate_rows
 from .association import nearest
 
 __all__ = ["segment_samples", "select_states"]
@@ -56,11 +57,6 @@ def select_states(t_gt: np.ndarray, t_lo: float, t_hi: float, rate_hz: float) ->
     return np.unique(inside[k[ok]])
 
 
-def _interp_row(t_imu, x, tq):
-    """Linear interpolation of the rows of ``x`` (N, 3) at the scalar time ``tq``."""
-    return np.stack([np.interp(tq, t_imu, x[:, c]) for c in range(x.shape[1])])
-
-
 def segment_samples(t_imu, acc, gyr, ta, tb, ends, snap_tol):
     """``(t, acc, gyr, end_offset)``: the IMU samples of ``[ta, tb]``.
 
@@ -80,7 +76,7 @@ def segment_samples(t_imu, acc, gyr, ta, tb, ends, snap_tol):
     def end(k, te):  # the sample at a segment end: the IMU's own within snap_tol, else interpolated
         if abs(t_imu[k] - te) <= snap_tol:
             return acc[k], gyr[k]
-        return _interp_row(t_imu, acc, te), _interp_row(t_imu, gyr, te)
+        return interpolate_rows(t_imu, acc, [te])[0], interpolate_rows(t_imu, gyr, [te])[0]
 
     (a0, g0), (a1, g1) = end(ka, ta), end(kb, tb)
     t = np.concatenate([[ta], t_imu[inner], [tb]])

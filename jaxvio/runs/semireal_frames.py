@@ -4,72 +4,20 @@ inside the IMU and ground-truth spans, and the ground truth interpolated at them
 * :func:`frame_times`: the sequence's ``cam0`` stamps, else a grid at cam0's rate from
   the first ground-truth stamp inside the IMU span, in exact nanoseconds; frames outside
   either span or inside a ground-truth gap are dropped.
-* :func:`interpolate_rows` (linear) and :func:`interpolate_poses` (position linear,
-  orientation by slerp) between the bracketing ground-truth rows, without extrapolation.
+* :func:`ground_truth_at`: the ground truth at the frames, interpolated between the
+  bracketing rows without extrapolation (:mod:`jaxvio.lie.interpolation`).
 """
 
 from __future__ import annotations
 
 import math
 
-import jax
 import numpy as np
 
-from ..lie import so3
+from ..lie.interpolation import interpolate_poses, interpolate_rows
 from ..datasets.sequence import Sequence
 
-__all__ = ["interpolate_rows", "interpolate_poses", "frame_times", "ground_truth_at"]
-
-_log = jax.jit(jax.vmap(so3.log))
-_exp = jax.jit(jax.vmap(so3.exp))
-
-
-# ---------------------------------------------------------------------------
-# interpolation
-# ---------------------------------------------------------------------------
-
-
-def _bracket(t_src: np.ndarray, t: np.ndarray, name: str):
-    """Left index ``k`` and weight ``s`` with ``t = (1 − s) t_src[k] + s t_src[k+1]``."""
-    t_src = np.asarray(t_src, dtype=np.float64)
-    t = np.asarray(t, dtype=np.float64)
-    if t_src.ndim != 1 or t_src.size < 2 or np.any(np.diff(t_src) <= 0):
-        raise ValueError(f"{name}: the source times must be (N >= 2,) and strictly increasing")
-    tol = 1e-9
-    if t.size and (t.min() < t_src[0] - tol or t.max() > t_src[-1] + tol):
-        raise ValueError(f"{name}: query times {t.min():.6f} to {t.max():.6f} s leave the source span "
-                         f"{t_src[0]:.6f} to {t_src[-1]:.6f} s (no extrapolation)")
-    k = np.clip(np.searchsorted(t_src, t, side="right") - 1, 0, t_src.size - 2)
-    s = np.clip((t - t_src[k]) / (t_src[k + 1] - t_src[k]), 0.0, 1.0)
-    return k, s
-
-
-def interpolate_rows(t_src, x, t) -> np.ndarray:
-    """Linear interpolation of the rows of ``x`` (N, d) at times ``t`` (M,) → (M, d)."""
-    x = np.asarray(x, dtype=np.float64)
-    k, s = _bracket(t_src, t, "interpolate_rows")
-    return (1.0 - s)[:, None] * x[k] + s[:, None] * x[k + 1]
-
-
-def interpolate_poses(t_src, poses, t) -> np.ndarray:
-    """Poses (N, 7) ``[p, q]`` at times ``t`` (M,): ``p`` linear, ``q`` by slerp.
-
-    Between rows ``k`` and ``k+1``, with ``s = (t − t_k)/(t_{k+1} − t_k)``:
-    ``q(t) = q_k ⊗ Exp(s · Log(q_k* ⊗ q_{k+1}))`` along the shorter arc (``Log``
-    flips its argument to ``w ≥ 0``), which is exactly ``q_k`` at ``s = 0`` and
-    ``±q_{k+1}`` at ``s = 1``.
-    """
-    P = np.asarray(poses, dtype=np.float64)
-    if P.ndim != 2 or P.shape[1] != 7:
-        raise ValueError(f"poses must be (N, 7) [p, q], got {P.shape}")
-    k, s = _bracket(t_src, t, "interpolate_poses")
-    q = P[:, 3:] / np.linalg.norm(P[:, 3:], axis=1, keepdims=True)
-    q0, q1 = q[k], q[k + 1]
-    phi = np.asarray(_log(so3.mul(so3.conj(q0), q1)))
-    qt = so3.mul(q0, np.asarray(_exp(s[:, None] * phi)))
-    p = (1.0 - s)[:, None] * P[k, :3] + s[:, None] * P[k + 1, :3]
-    return np.concatenate([p, qt / np.linalg.norm(qt, axis=1, keepdims=True)], axis=1)
-
+__all__ = ["frame_times", "ground_truth_at"]
 
 
 # ---------------------------------------------------------------------------

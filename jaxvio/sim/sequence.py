@@ -10,6 +10,7 @@ import jax
 import numpy as np
 
 from ..lie import pose
+from ..lie.interpolation import interpolate_rows
 from .landmarks import house_landmarks, random_cloud
 from .sensors import T_BC, imu_measurements, observe
 from .trajectory import SCENARIOS, Trajectory, trajectory
@@ -24,11 +25,6 @@ __all__ = ["SimSequence", "simulate"]
 
 def _static(**kw):
     return field(metadata=dict(static=True), **kw)
-
-
-def _interp_columns(t_new, t, x):
-    """The columns of ``x`` (K, 3), sampled at ``t``, linearly interpolated at ``t_new``."""
-    return np.stack([np.interp(t_new, t, x[:, i]) for i in range(3)], axis=1)
 
 
 @dataclass(frozen=True)
@@ -149,7 +145,7 @@ class SimSequence:
         gyr = self.gyro if noisy else self.gyro_true
         inner = np.nonzero((t > t0 + 1e-9) & (t < t1 - 1e-9))[0]
         ts = np.concatenate([[t0], t[inner], [t1]])
-        return ts, _interp_columns(ts, t, acc), _interp_columns(ts, t, gyr)
+        return ts, interpolate_rows(t, acc, ts), interpolate_rows(t, gyr, ts)
 
     def imu_noise_model(self):
         """The noise densities as a ``jaxvio.imu.ImuNoise`` (imported on demand)."""
@@ -302,8 +298,8 @@ def simulate(
         body_poses=body,
         camera_poses=cams,
         cam_velocity=sc["velocity"],
-        cam_bias_gyro=_interp_columns(t_cam, t_imu, meas["bias_gyro"]),
-        cam_bias_acc=_interp_columns(t_cam, t_imu, meas["bias_acc"]),
+        cam_bias_gyro=interpolate_rows(t_imu, meas["bias_gyro"], t_cam),
+        cam_bias_acc=interpolate_rows(t_imu, meas["bias_acc"], t_cam),
         cam_imu_index=(np.searchsorted(t_imu, t_cam + 1e-12, side="right") - 1).astype(np.int64),
         landmarks=landmarks,
         **obs,

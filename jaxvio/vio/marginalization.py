@@ -37,7 +37,6 @@ from __future__ import annotations
 import dataclasses
 from functools import partial
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -144,8 +143,7 @@ def marginalize_frame(problem: WindowProblem, x: WindowState, data: WindowData, 
 
 def _minus(x: WindowState, x_lin: WindowState, slots):
     """``x ⊟ x_lin`` over the frame ``slots``, stacked ``(15·len(slots),)``."""
-    return jax.vmap(frame_minus)(x.poses[slots], x.speed_bias[slots], x_lin.poses[slots],
-                                 x_lin.speed_bias[slots]).reshape(-1)
+    return frame_minus(x.poses[slots], x.speed_bias[slots], x_lin.poses[slots], x_lin.speed_bias[slots]).reshape(-1)
 
 
 def marginalize_oldest(problem: WindowProblem, x: WindowState, data: WindowData, eps: float = 1e-8) -> Prior:

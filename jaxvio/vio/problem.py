@@ -118,8 +118,10 @@ def frame_plus(pose, sb, d):
 
 
 def frame_minus(pose, sb, pose0, sb0):
-    """``x ⊟ x₀`` (15,) so that ``x₀ ⊞ (x ⊟ x₀) = x``."""
-    return jnp.concatenate([pose[POSE_P] - pose0[POSE_P], so3.minus(pose[POSE_Q], pose0[POSE_Q]), sb - sb0])
+    """``x ⊟ x₀`` (..., 15) so that ``x₀ ⊞ (x ⊟ x₀) = x``: ``[p − p₀, Log(q₀* ⊗ q), sb − sb₀]``
+    for poses (..., 7) and speed-biases (..., 9) with any batch axes (frames)."""
+    return jnp.concatenate([pose[..., POSE_P] - pose0[..., POSE_P], so3.minus(pose[..., POSE_Q], pose0[..., POSE_Q]),
+                            sb - sb0], axis=-1)
 
 
 # ----------------------------------------------------------------------------- the factors
@@ -305,7 +307,7 @@ class WindowProblem:
     @staticmethod
     def prior_residual(x: WindowState, data: WindowData):
         p = data.prior
-        d = jax.vmap(frame_minus)(x.poses, x.speed_bias, p.poses_lin, p.speed_bias_lin).reshape(-1)
+        d = frame_minus(x.poses, x.speed_bias, p.poses_lin, p.speed_bias_lin).reshape(-1)
         return p.r + p.J @ d
 
     # ---- cost -------------------------------------------------------------------------
