@@ -6,6 +6,10 @@ import argparse
 import sys
 import time
 
+from .bench.options import CHI2_HELP, chi2_threshold
+
+_DEFAULT = object()  # an option left at WindowConfig's default
+
 
 def _progress(every_s: float = 5.0, file=None):
     """The ``progress(n_done, n_total, estimator)`` callback of ``runs.run_frames`` and
@@ -58,18 +62,34 @@ def health_lines(health: dict, hint: str = "") -> list[str]:
     return lines + ([hint] if hint else [])
 
 
+def _config(args):
+    """The ``WindowConfig`` of ``jaxvio demo`` / ``jaxvio run``: the defaults, with
+    ``--iterations`` and ``--chi2``."""
+    from .vio.estimator import WindowConfig
+
+    its = {} if args.iterations is None else {"max_iterations": args.iterations}
+    gate = {} if args.chi2 is _DEFAULT else {"outlier_chi2": args.chi2}
+    return WindowConfig(**its, **gate)
+
+
+def _gate(cfg) -> str:
+    if cfg.outlier_chi2 is None:
+        return "VINS-Mono's outlier gate (whole landmarks)"
+    return f"per-observation chi-square outlier gate {cfg.outlier_chi2:g}"
+
+
 def _demo(args) -> int:
     from pathlib import Path
 
     from .runs import vio_run as runs
-    from .vio.estimator import WindowConfig
 
     if not args.duration > 0:
         raise ValueError(f"--duration must be positive, got {args.duration}")
     t0 = time.perf_counter()
-    cfg = WindowConfig() if args.iterations is None else WindowConfig(max_iterations=args.iterations)
+    cfg = _config(args)
     print(f"jaxvio demo: sliding-window VIO on the standard simulated sequence ({args.duration:g} s, "
-          f"seed {args.seed}, default noise: 1 px, course IMU densities), window {cfg.window_size} + 1 keyframes")
+          f"seed {args.seed}, default noise: 1 px, course IMU densities), window {cfg.window_size} + 1 keyframes, "
+          f"{_gate(cfg)}")
     r = runs.run_simulated(duration=args.duration, seed=args.seed, config=cfg, progress=_progress())
     print()
     runs.report(r)
@@ -116,7 +136,6 @@ def _run(args) -> int:
 
     from .runs import vio_run as runs, semireal
     from .datasets import euroc, sequence
-    from .vio.estimator import WindowConfig
 
     if args.duration is not None and not args.duration > 0:
         raise ValueError(f"--duration must be positive, got {args.duration}")
@@ -128,11 +147,11 @@ def _run(args) -> int:
         raise ValueError(f"--outliers must be a fraction in [0, 1], got {args.outliers}")
     t0 = time.perf_counter()
     seq = sequence.load_sequence(args.path, sensors=args.sensors, groundtruth=args.groundtruth)
-    cfg = WindowConfig() if args.iterations is None else WindowConfig(max_iterations=args.iterations)
+    cfg = _config(args)
     feats = "features from features/data.csv" if seq.features is not None else \
         f"synthetic features (seed {args.seed}, 1 px noise, outlier fraction {args.outliers:g})"
     print(f"jaxvio run: {seq.path} ({seq.layout} layout, ground truth {Path(seq.groundtruth.path).name}), real IMU + "
-          f"{feats}; window {cfg.window_size} + 1 keyframes")
+          f"{feats}; window {cfg.window_size} + 1 keyframes, {_gate(cfg)}")
     options = {} if seq.features is not None or args.outliers == 0 else {"outlier_fraction": args.outliers}
     r = semireal.run_sequence(seq, config=cfg, seed=args.seed, duration=args.duration, progress=_progress(),
                               start=args.start, init=args.init, **options)
@@ -211,6 +230,7 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--duration", type=float, default=20.0, help="sequence length [s] (default 20)")
     d.add_argument("--iterations", type=int, default=None,
                    help="LM iterations per window solve (default: WindowConfig's, 10)")
+    d.add_argument("--chi2", type=chi2_threshold, default=_DEFAULT, help=CHI2_HELP)
     d.set_defaults(func=_demo)
     s = sub.add_parser("simulate", help="write a simulated sequence in the EuRoC ASL layout (+ jaxvio's features)")
     s.add_argument("--out", required=True, help="output folder (gets mav0/...)")
@@ -241,6 +261,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="fraction of synthetic observations replaced by random pixels (default 0)")
     r.add_argument("--iterations", type=int, default=None,
                    help="LM iterations per window solve (default: WindowConfig's, 10)")
+    r.add_argument("--chi2", type=chi2_threshold, default=_DEFAULT, help=CHI2_HELP)
     r.set_defaults(func=_run)
     f = sub.add_parser("fit", help="the curve-fitting homework: every solver and damping strategy")
     f.add_argument("--out", default="jaxvio_out")

@@ -206,3 +206,18 @@ def test_run_and_simulate_reject_bad_options(tmp_path):
     assert r.returncode == 2 and "invalid choice: 'spiral'" in r.stderr
     r = run_cli("simulate", "--duration", "1")
     assert r.returncode == 2 and "--out" in r.stderr
+
+
+def test_chi2_option_sets_the_outlier_gate_and_rejects_bad_values(tmp_path):
+    from jaxvio.bench.options import CHI2_HELP
+    from jaxvio.vio.estimator import WindowConfig
+
+    assert f"default {WindowConfig().outlier_chi2:g}" in CHI2_HELP  # the help states the config's default
+    r = run_cli("demo", "--duration", "0.3", "--chi2", "off", "--out", str(tmp_path / "a"))
+    assert r.returncode == 0, r.stderr
+    assert "VINS-Mono's outlier gate" in r.stdout.splitlines()[0]
+    r = run_cli("demo", "--duration", "0.3", "--out", str(tmp_path / "b"))
+    assert r.returncode == 0 and f"chi-square outlier gate {WindowConfig().outlier_chi2:g}" in r.stdout.splitlines()[0]
+    for bad in ("-1", "nan", "none"):
+        r = run_cli("run", str(SEGMENT), "--chi2", bad)
+        assert r.returncode == 2 and "--chi2" in r.stderr and "positive number or 'off'" in r.stderr, r.stderr

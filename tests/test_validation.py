@@ -421,6 +421,8 @@ CASES = {
     # ---- command line (exit status 2, the message on stderr)
     ("jaxvio demo", "--duration", "> 0"): (lambda: cli.main(["demo", "--duration", "-1"]), "exit status 2",
                                           "jaxvio demo: error: --duration must be positive"),
+    ("jaxvio demo / run", "--chi2", "> 0 or off"): (lambda: cli.main(["demo", "--chi2", "-1"]), "exit status 2",
+                                                   "--chi2: must be a positive number or 'off'"),
     ("jaxvio", "COMMAND", "a known command"): (lambda: cli.main(["fly"]), "exit status 2", "invalid choice: 'fly'"),
     # ---- 64-bit mode switched off after importing jaxvio
     (LS, X64, "on"): (without_x64(least_squares, f_lin, X3), RuntimeError, "least_squares: JAX 64-bit mode is off"),

@@ -3,7 +3,6 @@ the CPU's name, and the import of an optional peer package."""
 
 from __future__ import annotations
 
-import argparse
 import importlib
 import os
 import pathlib
@@ -13,6 +12,8 @@ from typing import NamedTuple
 
 import jax
 import numpy as np
+
+from .options import CHI2_HELP, chi2_threshold
 
 #: a 1-min load average below this counts as an idle machine (2 cores)
 IDLE_LOAD = 0.3
@@ -101,29 +102,13 @@ def gtsam_peer(what: str):
     return gp
 
 
-def _chi2(text: str) -> float | None:
-    """``--chi2``: a positive threshold, or ``off`` (``None``)."""
-    if text.lower() == "off":
-        return None
-    try:
-        q = float(text)
-    except ValueError:
-        q = float("nan")
-    if not q > 0:
-        raise argparse.ArgumentTypeError(f"must be a positive number or 'off', got {text!r}")
-    return q
-
-
 def add_estimator_options(ap) -> None:
     """The estimator choices the accuracy and consistency benchmarks share: ``--fej``
     (first-estimate Jacobians, ``WindowConfig.fej``), ``--handoff``
     (``WindowConfig.landmark_handoff``) and ``--chi2`` (``WindowConfig.outlier_chi2``)."""
     from ..vio.estimator import WindowConfig
 
-    default = WindowConfig().outlier_chi2
-    ap.add_argument("--chi2", type=_chi2, default=default,
-                    help=f"per-observation chi-square gate's threshold (default {default}); 'off': VINS-Mono's "
-                         "whole-landmark gate instead")
+    ap.add_argument("--chi2", type=chi2_threshold, default=WindowConfig().outlier_chi2, help=CHI2_HELP)
     ap.add_argument("--fej", action="store_true", help="first-estimate Jacobians (default: re-linearize at the estimate)")
     ap.add_argument("--handoff", choices=("rehost", "restart"), default="rehost",
                     help="MARGIN_OLD's landmarks: re-hosted as VINS-Mono (default) or restarted (each observation "
