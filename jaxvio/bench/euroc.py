@@ -102,7 +102,8 @@ def gyro_time_offset(seq, max_offset: float = 0.03, step: float = 2.5e-4) -> dic
     ok = (gt.t[:-1] - max_offset > imu.t[0]) & (gt.t[1:] + max_offset < imu.t[-1])
     rms = []
     for d in offsets:
-        e = (interpolate_rows(imu.t, C, gt.t[1:][ok] + d) - interpolate_rows(imu.t, C, gt.t[:-1][ok] + d)) / dt[ok, None] - bg[ok] - w_gt[ok]
+        mean_rate = (interpolate_rows(imu.t, C, gt.t[1:][ok] + d) - interpolate_rows(imu.t, C, gt.t[:-1][ok] + d)) / dt[ok, None]
+        e = mean_rate - bg[ok] - w_gt[ok]
         if fit_bias:
             e = e - e.mean(axis=0)
         rms.append(np.sqrt(np.mean(np.sum(e**2, axis=1))))

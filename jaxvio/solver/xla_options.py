@@ -23,8 +23,8 @@ Each option exists only in some jaxlib versions, and an unknown option is an err
 :func:`cpu_options` asks this jaxlib once per option (compiling a one-op program) and
 keeps the options it understands (``None`` where it understands none).
 
-XLA's CPU LAPACK calls (``eigh``, ``svd``, ``qr`` …: the marginalization's eigendecomposition,
-the batched solves' fallbacks) run in SciPy's OpenBLAS, which starts its own threads
+XLA's CPU LAPACK calls (``eigh``, ``svd``, ``cholesky`` …: the marginalization's
+eigendecomposition, the window solve's and the covariance's Cholesky) run in SciPy's OpenBLAS, which starts its own threads
 beside XLA's.  On a busy machine the two pools fight: measured on this 2-core CPU with
 the test suite running beside it, one 90 × 90 ``jnp.linalg.eigh`` took 119 ms with
 OpenBLAS's default 2 threads and 0.9 ms with one.  :func:`single_threaded_blas` caps it
