@@ -37,8 +37,8 @@ from ..solver import robust
 from ..vio.estimator import WindowConfig
 
 KERNELS = {"cauchy": robust.Cauchy(1.0), "huber": robust.Huber(1.0), "l2": robust.L2()}
-CHI2_95 = 5.99  # 95 % quantile of chi-square with 2 degrees of freedom
-GATES = {"chi2": dict(outlier_chi2=CHI2_95), "on": dict(outlier_chi2=None),
+CHI2 = WindowConfig().outlier_chi2  # the default gate's threshold (5.99, chi²(2)'s 95 % quantile)
+GATES = {"chi2": dict(outlier_chi2=CHI2), "on": dict(outlier_chi2=None),
          "off": dict(max_reprojection=np.inf, outlier_chi2=None)}
 
 
@@ -61,7 +61,7 @@ def main(argv=None):
     ap.add_argument("--duration", type=float, default=20.0)
     ap.add_argument("--fractions", type=float, nargs="+", default=[0.0, 0.1, 0.2, 0.3])
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--chi2", type=float, default=CHI2_95, help="threshold of the chi2 gate (default 5.99)")
+    ap.add_argument("--chi2", type=float, default=CHI2, help=f"threshold of the chi2 gate (default {CHI2:g}, WindowConfig's)")
     ap.add_argument("--kernels", nargs="+", default=list(KERNELS), choices=list(KERNELS))
     ap.add_argument("--gates", nargs="+", default=["chi2", "on", "off"], choices=list(GATES))
     a = ap.parse_args(argv)

@@ -76,7 +76,8 @@ def segment_samples(t_imu, acc, gyr, ta, tb, ends, snap_tol):
     def end(k, te):  # the sample at a segment end: the IMU's own within snap_tol, else interpolated
         if abs(t_imu[k] - te) <= snap_tol:
             return acc[k], gyr[k]
-        return interpolate_rows(t_imu, acc, [te])[0], interpolate_rows(t_imu, gyr, [te])[0]
+        near = slice(max(k - 1, 0), k + 2)  # te lies between the nearest sample's neighbours
+        return interpolate_rows(t_imu[near], acc[near], [te])[0], interpolate_rows(t_imu[near], gyr[near], [te])[0]
 
     (a0, g0), (a1, g1) = end(ka, ta), end(kb, tb)
     t = np.concatenate([[ta], t_imu[inner], [tb]])

@@ -60,10 +60,7 @@ def interpolate_poses(t_src, poses, t) -> np.ndarray:
     ``±q_{k+1}`` at ``s = 1``.
     """
     t_src, t = _check(t_src, t, "interpolate_poses")
-    P = np.asarray(poses, dtype=np.float64)
-    if P.ndim != 2 or P.shape[1] != 7:
-        raise ValueError(f"poses must be (N, 7) [p, q], got {P.shape}")
-    P = _rows(P, t_src.size, 7, "interpolate_poses")
+    P = _rows(poses, t_src.size, 7, "interpolate_poses")  # [p, q] rows
     k = np.clip(np.searchsorted(t_src, t, side="right") - 1, 0, t_src.size - 2)
     s = np.clip((t - t_src[k]) / (t_src[k + 1] - t_src[k]), 0.0, 1.0)
     q = P[:, 3:] / np.linalg.norm(P[:, 3:], axis=1, keepdims=True)

@@ -143,9 +143,13 @@ class SimSequence:
             raise ValueError(f"imu_segment needs t_imu[0] = {t[0]} <= t0 < t1 <= t_imu[-1] = {t[-1]}, got t0={t0}, t1={t1}")
         acc = self.acc if noisy else self.acc_true
         gyr = self.gyro if noisy else self.gyro_true
-        inner = np.nonzero((t > t0 + 1e-9) & (t < t1 - 1e-9))[0]
+        # the samples strictly inside, and the two that bracket the span: the search is by
+        # bisection (t_imu is increasing), so a frame's segment costs nothing in the sequence's length
+        inner = slice(np.searchsorted(t, t0 + 1e-9, side="right"), np.searchsorted(t, t1 - 1e-9, side="left"))
+        a = min(max(np.searchsorted(t, t0, side="right") - 1, 0), t.size - 2)
+        near = slice(a, max(np.searchsorted(t, t1, side="left"), a + 1) + 1)
         ts = np.concatenate([[t0], t[inner], [t1]])
-        return ts, interpolate_rows(t, acc, ts), interpolate_rows(t, gyr, ts)
+        return ts, interpolate_rows(t[near], acc[near], ts), interpolate_rows(t[near], gyr[near], ts)
 
     def imu_noise_model(self):
         """The noise densities as a ``jaxvio.imu.ImuNoise`` (imported on demand)."""
