@@ -27,7 +27,7 @@ def _progress(every_s: float = 5.0, file=None):
     state = {"bar": None, "start": None, "line": None}
 
     def show(i, n, est):
-        info = f"t = {est.online[-1].t:5.2f} s  keyframes in window {est.n}  landmarks {int(est.landmarks.active.sum())}"
+        info = f"t = {est.online[-1].t:5.2f} s  keyframes in window {est.n}  landmarks {est.diagnostics.active_landmarks[-1]}"
         now = time.perf_counter()
         if state["start"] is None:
             state["start"] = state["line"] = now

@@ -20,7 +20,7 @@ CFG = WindowConfig(window_size=6, max_landmarks=60, max_iterations=8)
 
 def window(seed=3, frames=10):
     seq = sim.simulate(duration=1.0, n_random_landmarks=20, seed=seed)
-    est = SlidingWindowEstimator(seq.imu_noise_model(), seq.T_bc, CFG, gravity=seq.gravity)
+    est = SlidingWindowEstimator(seq.imu_noise_model(), seq.T_bc, CFG, gravity=seq.gravity, keep_inputs=True)
     est.initialize(seq.t_cam[0], np.asarray(seq.body_poses)[0], seq.speed_bias(0))
     for j in range(1, frames):
         est.add_frame(seq.t_cam[j], seq.imu_segment(seq.t_cam[j - 1], seq.t_cam[j]), *seq.frame(j))

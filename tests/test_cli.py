@@ -59,7 +59,7 @@ def test_demo_runs_vio_and_reports_accuracy_timing_and_plot(tmp_path):
     vio, dr = rows["jaxvio VIO"], rows["IMU dead reckoning"]
     assert vio[1] <= 0.05, out  # ATE RMSE, 4-DoF alignment (measured 0.029 m)
     assert dr[1] >= 10 * vio[1]
-    assert "window solve after compilation: median" in out and "compile time: window solve" in out
+    assert "estimator step after compilation (one compiled call per frame" in out and "compile time: estimator step" in out
     # real time over the frames that compiled nothing (a fresh process: the first frame compiles the solve)
     m = re.search(r"after compilation: the other (\d+) frames took ([\d.]+) s for ([\d.]+) s of data, ([\d.]+)x real "
                   r"time; frame median ([\d.]+) ms, 99th percentile ([\d.]+) ms", out)

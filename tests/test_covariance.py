@@ -25,7 +25,7 @@ CFG = WindowConfig(window_size=6, max_landmarks=60, max_iterations=8, fej=True) 
 def window():
     """A solved window after 1.2 s of the standard sequence (its prior from marginalizations)."""
     seq = sim.simulate(duration=1.2, seed=3)
-    est = runs.run_frames(seq, list(range(len(seq.t_cam))), CFG)["estimator"]
+    est = runs.run_frames(seq, list(range(len(seq.t_cam))), CFG, keep_inputs=True)["estimator"]
     return est.state(), est.window_data(), est.n, est
 
 
@@ -93,11 +93,12 @@ def test_a_failed_solve_gives_a_nan_covariance(monkeypatch):
     """After a failed solve the estimator keeps its previous state, and the frame's
     covariance is NaN (15 × 15), not that of a state it did not keep."""
     from jaxvio.vio.estimator import SlidingWindowEstimator
-    from jaxvio.vio.estimator import estimator as _estimator
+    from jaxvio.vio.estimator import step as _step
 
-    monkeypatch.setattr(_estimator, "solve_failed", lambda res: True)
+    # at trace time; its own interval buffer size gives the estimator a program of its own
+    monkeypatch.setattr(_step, "solve_failed", lambda res: jnp.asarray(True))
     seq = sim.simulate(duration=0.2, seed=3)
-    est = SlidingWindowEstimator(seq.imu_noise_model(), seq.T_bc, CFG, gravity=seq.gravity)
+    est = SlidingWindowEstimator(seq.imu_noise_model(), seq.T_bc, CFG, gravity=seq.gravity, interval_samples=2046)
     est.initialize(seq.t_cam[0], np.asarray(seq.body_poses)[0], seq.speed_bias(0))
     for j in (1, 2):
         est.add_frame(seq.t_cam[j], seq.imu_segment(seq.t_cam[j - 1], seq.t_cam[j]), *seq.frame(j))

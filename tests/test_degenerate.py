@@ -14,7 +14,7 @@ import pytest
 
 from jaxvio import sim
 from jaxvio.lie import so3
-from jaxvio.vio.estimator import solve as _solve
+from jaxvio.vio.estimator import step as _step
 from jaxvio.solver import Status
 from jaxvio.vio.estimator import SlidingWindowEstimator, WindowConfig
 
@@ -153,33 +153,35 @@ def test_observability_rejects_bad_options(standard):
 
 
 def test_failed_solve_keeps_the_previous_state(standard, monkeypatch):
-    real = _solve.compiled_solve
-    calls = []
+    """The step's solve replaced (at trace time) by one whose 4th solve, the first with 5
+    frames, blows up, and whose 5th, with 6, runs into the damping limit.  The estimator
+    is built with its own interval buffer size, so that it compiles its own step with the
+    patched solve (no other test shares that program)."""
+    real = _step.compiled_solve
 
     def failing(problem, x, data, max_iterations, tol):
         res = real(problem, x, data, max_iterations, tol)
-        calls.append((np.array(x.poses), np.array(x.speed_bias)))
-        if len(calls) == 4:  # the 4th solve blows up
-            nan_x = dataclasses.replace(res.x, poses=jnp.full_like(res.x.poses, np.nan))
-            return dataclasses.replace(res, x=nan_x, status=jnp.int32(Status.NON_FINITE))
-        if len(calls) == 5:  # the 5th runs into the damping limit: its (finite, lower-cost) x is kept
-            return dataclasses.replace(res, status=jnp.int32(Status.DAMPING_LIMIT))
-        return res
+        n = data.frame_mask.sum()
+        nan_x = dataclasses.replace(res.x, poses=jnp.where(n == 5, jnp.nan, res.x.poses))
+        status = jnp.where(n == 5, Status.NON_FINITE, jnp.where(n == 6, Status.DAMPING_LIMIT, res.status))
+        return dataclasses.replace(res, x=nan_x, status=status.astype(res.status.dtype))
 
-    monkeypatch.setattr(_solve, "compiled_solve", failing)
-    est = SlidingWindowEstimator(standard.imu_noise_model(), standard.T_bc, CFG, gravity=standard.gravity)
+    monkeypatch.setattr(_step, "compiled_solve", failing)
+    est = SlidingWindowEstimator(standard.imu_noise_model(), standard.T_bc, CFG, gravity=standard.gravity,
+                                 interval_samples=2047, keep_inputs=True)
     est.initialize(standard.t_cam[0], standard.body_poses[0], standard.speed_bias(0))
     for j in range(1, 15):
         seg = standard.imu_segment(standard.t_cam[j - 1], standard.t_cam[j])
         est.add_frame(standard.t_cam[j], seg, *standard.frame(j))
+        x_in = est.last_solve_input[0]
         if j == 4:  # (the window is not yet full: no slide after the solve)
             assert est.last_status == Status.NON_FINITE
             # the state is exactly what went into the failed solve (IMU prediction of the new frame)
-            np.testing.assert_array_equal(est.poses, calls[3][0])
-            np.testing.assert_array_equal(est.sbs, calls[3][1])
+            np.testing.assert_array_equal(est.poses, x_in.poses)
+            np.testing.assert_array_equal(est.sbs, x_in.speed_bias)
         if j == 5:
             assert est.last_status == Status.DAMPING_LIMIT
-            assert not np.array_equal(est.poses, calls[4][0])  # moved: the solver's x was kept
+            assert not np.array_equal(est.poses, x_in.poses)  # moved: the solver's x was kept
     s = est.solve_summary()
     assert s["solves"] == 14 and s["failed"] == 1 and s["NON_FINITE"] == 1 and s["DAMPING_LIMIT"] == 1
     assert s["converged"] + s.get("MAX_ITERATIONS", 0) == 12

@@ -1,33 +1,45 @@
 """The estimator package's pieces on their own: landmark slots and re-hosting, the
 keyframe test, the IMU intervals, and the per-frame diagnostics of a run."""
 
+import dataclasses
+
+import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
 from jaxvio import imu, sim
 from jaxvio.lie import pose, so3
 from jaxvio.vio.estimator import SlidingWindowEstimator, WindowConfig
-from jaxvio.vio.estimator.imu_intervals import ImuIntervals
-from jaxvio.vio.estimator.keyframes import MIN_COMMON, is_keyframe
-from jaxvio.vio.estimator.landmarks import Landmarks
+from jaxvio.vio.estimator import imu_buffers as ib
+from jaxvio.vio.estimator import slots
 from jaxvio.vio.estimator.solve import sqrt_information  # (the compiled whitening the estimator uses)
 
 CFG = WindowConfig(window_size=6, max_landmarks=60, max_iterations=8)  # tests/test_window.py's capacity
 
 
+def _add(t, k, ids, uv):
+    ids = np.asarray(ids)
+    return slots.add(t, k, jnp.asarray(ids), jnp.asarray(uv, jnp.float64), jnp.ones(ids.size, bool))
+
+
+def _slot_of(t):
+    """``{track id: slot}`` of the live slots."""
+    return {int(t.track[s]): int(s) for s in np.flatnonzero(np.asarray(t.live))}
+
+
 def test_new_tracks_take_the_first_free_slot_and_are_ignored_when_none_is_left():
-    lms = Landmarks.empty(3, 4)
-    lms.add(0, [7, 9], np.array([[0.1, 0.2], [0.3, 0.4]]))
-    lms.add(1, [9, 4, 5], np.array([[0.31, 0.41], [0.5, 0.6], [0.7, 0.8]]))  # 5: no slot left
-    assert lms.slot_of == {7: 0, 9: 1, 4: 2}
-    np.testing.assert_array_equal(lms.track, [7, 9, 4])
-    np.testing.assert_array_equal(lms.host, [0, 0, 1])
-    np.testing.assert_array_equal(lms.seen, [[1, 0, 0, 0], [1, 1, 0, 0], [0, 1, 0, 0]])
-    np.testing.assert_array_equal(lms.uv[1, 1], [0.31, 0.41])
-    assert not lms.active.any()
-    lms.free(0)
-    lms.add(2, [5], np.array([[0.9, 0.9]]))  # the freed slot is reused, hosted in the new frame
-    assert lms.slot_of == {9: 1, 4: 2, 5: 0} and lms.host[0] == 2 and lms.seen[0].tolist() == [0, 0, 1, 0]
+    t = _add(slots.SlotTable.empty(3, 4), 0, [7, 9], np.array([[0.1, 0.2], [0.3, 0.4]]))
+    t = _add(t, 1, [9, 4, 5], np.array([[0.31, 0.41], [0.5, 0.6], [0.7, 0.8]]))  # 5: no slot left
+    assert _slot_of(t) == {7: 0, 9: 1, 4: 2}
+    np.testing.assert_array_equal(t.track, [7, 9, 4])
+    np.testing.assert_array_equal(t.host, [0, 0, 1])
+    np.testing.assert_array_equal(t.seen, [[1, 0, 0, 0], [1, 1, 0, 0], [0, 1, 0, 0]])
+    np.testing.assert_array_equal(t.uv[1, 1], [0.31, 0.41])
+    assert not t.active.any()
+    t = slots.free(t, jnp.array([True, False, False]))
+    t = _add(t, 2, [5], np.array([[0.9, 0.9]]))  # the freed slot is reused, hosted in the new frame
+    assert _slot_of(t) == {9: 1, 4: 2, 5: 0} and t.host[0] == 2 and t.seen[0].tolist() == [0, 0, 1, 0]
 
 
 def _camera(rng):
@@ -40,92 +52,103 @@ def test_rehost_transfers_the_depth_of_the_same_world_point():
     camera with jaxvio.lie.pose (inverse, transform), not the rotation-matrix code under test."""
     rng = np.random.default_rng(0)
     T = [_camera(rng) for _ in range(3)]  # T_wc of frame slots 0..2
-    cams = (np.stack([np.asarray(so3.to_matrix(t[3:])) for t in T]), np.stack([t[:3] for t in T]))
-    lms = Landmarks.empty(4, 3)
+    cams = (jnp.stack([so3.to_matrix(t[3:]) for t in T]), jnp.stack([t[:3] for t in T]))
     uv = rng.uniform(-0.3, 0.3, size=(4, 2))
-    lms.add(0, np.arange(4), uv)
-    lms.active[:] = True
-    lms.inv_depth[:] = [0.2, 0.5, 1.0, 1e-4]  # the last ends far beyond max_depth
+    t = _add(slots.SlotTable.empty(4, 3), 0, np.arange(4), uv)
+    t = dataclasses.replace(t, active=jnp.ones(4, bool), inv_depth=jnp.array([0.2, 0.5, 1.0, 1e-4]))  # the last: far
     new = np.array([1, 2, 1, 2])
-    lms.rehost(np.arange(4), 0, new, cams, CFG)
+    t = slots.rehost(t, jnp.ones(4, bool), 0, jnp.asarray(new), cams, CFG)
     for s in range(3):
         X_w = pose.act(T[0], np.append(uv[s], 1.0) / [0.2, 0.5, 1.0][s])
         X_c = np.asarray(pose.act(pose.inverse(T[new[s]]), X_w))
-        np.testing.assert_allclose(lms.inv_depth[s], 1.0 / X_c[2], rtol=1e-12)
-    np.testing.assert_array_equal(lms.host[:3], new[:3])
-    assert lms.track[3] == -1 and 3 not in lms.slot_of  # freed: its transferred depth is implausible
+        np.testing.assert_allclose(t.inv_depth[s], 1.0 / X_c[2], rtol=1e-12)
+    np.testing.assert_array_equal(t.host[:3], new[:3])
+    assert t.track[3] == -1 and 3 not in _slot_of(t)  # freed: its transferred depth is implausible
 
 
 def test_keyframe_test_is_the_mean_parallax_of_the_common_landmarks():
     M, p = 30, 0.02
-    lms = Landmarks.empty(M, 3)
     uv = np.random.default_rng(1).uniform(-0.5, 0.5, size=(M, 2))
     step = np.tile([[0.6 * p, 0.8 * p]], (M, 1))  # |step| = p for every landmark
-    lms.add(0, np.arange(M), uv)
-    lms.add(1, np.arange(M), uv + 0.99 * step)
-    assert not is_keyframe(lms, 0, 1, p)
-    lms.uv[:, 1] = uv + 1.01 * step
-    assert is_keyframe(lms, 0, 1, p)
-    lms.uv[:, 1] = uv  # no motion at all, but too few common landmarks: a keyframe
-    lms.seen[MIN_COMMON - 1:, 1] = False
-    assert is_keyframe(lms, 0, 1, p)
-    lms.seen[MIN_COMMON - 1, 1] = True
-    assert not is_keyframe(lms, 0, 1, p)
-    assert is_keyframe(lms, 0, 1, None)
+    t = _add(_add(slots.SlotTable.empty(M, 3), 0, np.arange(M), uv), 1, np.arange(M), uv + 0.99 * step)
+
+    def moved(t, uv1=None, seen1=None):
+        uv_ = t.uv if uv1 is None else t.uv.at[:, 1].set(uv1)
+        return dataclasses.replace(t, uv=uv_, seen=t.seen if seen1 is None else t.seen.at[:, 1].set(seen1))
+
+    assert not slots.is_keyframe(t, 0, 1, p)
+    assert slots.is_keyframe(moved(t, uv + 1.01 * step), 0, 1, p)
+    few = np.arange(M) < slots.MIN_COMMON - 1  # no motion at all, but too few common landmarks: a keyframe
+    assert slots.is_keyframe(moved(t, uv, few), 0, 1, p)
+    assert not slots.is_keyframe(moved(t, uv, np.arange(M) < slots.MIN_COMMON), 0, 1, p)
+    assert slots.is_keyframe(t, 0, 1, None)
 
 
-def _rows_match_the_list(chain):
-    """The stacked rows hold each interval's preintegration and the whitening of its
-    covariance (the placeholder and the identity where none)."""
-    pre, L, _ = chain.stacked(len(chain.pres) + 1)
-    for k, p in enumerate(chain.pres):
-        ref, ref_L = (chain.placeholder, np.eye(15)) if p is None else (p, np.asarray(sqrt_information(p.covariance)))
-        np.testing.assert_array_equal(pre.covariance[k], ref.covariance)
-        np.testing.assert_array_equal(pre.alpha[k], ref.alpha)
-        np.testing.assert_array_equal(L[k], ref_L)
+S_BUF = 64  # samples per interval buffer
+_put_jit = jax.jit(lambda b, k, t, acc, gyr, count, sb, noise: ib.integrate(ib.put(b, k, t, acc, gyr, count), k, sb,
+                                                                            noise, "correlated")[0])
+_join = jax.jit(ib.join, static_argnames=("c", "propagation"))
+_slide = jax.jit(ib.slide)
 
 
-def test_imu_intervals_join_slide_and_stack():
+def _put(b, k, segment, sb, noise):
+    t, acc, gyr = (np.pad(a, [(0, S_BUF - a.shape[0])] + [(0, 0)] * (a.ndim - 1)) for a in segment)
+    return _put_jit(b, k, t, acc, gyr, segment[0].shape[0], sb, noise)
+
+
+def _rows_match(b, expected, noise):
+    """The rows hold each interval's preintegration and the whitening of its covariance
+    (the placeholder and the identity where ``expected[k]`` is None)."""
+    ph = ib.placeholder(noise)
+    for k, ref in enumerate(expected):
+        ref = ph if ref is None else ref
+        for name in ("alpha", "beta", "q", "dt", "jacobian"):
+            np.testing.assert_allclose(getattr(b.rows, name)[k], np.asarray(getattr(ref, name)), rtol=1e-12,
+                                       atol=1e-15, err_msg=f"{name}[{k}]")
+        np.testing.assert_allclose(b.rows.covariance[k], np.asarray(ref.covariance), rtol=1e-10, atol=1e-18)
+        L = np.eye(15) if expected[k] is None else np.asarray(sqrt_information(ref.covariance))
+        np.testing.assert_allclose(b.L[k], L, rtol=0, atol=1e-12 * np.abs(L).max())  # (entries span 1e-9 .. 1e4)
+    assert b.has.tolist() == [e is not None for e in expected]
+
+
+def test_imu_intervals_join_slide_and_clear():
+    """Oracle: jaxvio.imu.preintegrate of each interval's samples (joined: one array, the
+    shared sample once), not the masked buffer code under test."""
     seq = sim.simulate(duration=0.3, n_random_landmarks=5, seed=0)
-    t = seq.t_cam[:4]
-    chain = ImuIntervals.empty(4, seq.imu_noise_model())
-    sb = np.array([seq.speed_bias(j) for j in range(4)])
+    noise, t = seq.imu_noise_model(), seq.t_cam[:5]
+    sb = np.array([seq.speed_bias(j) for j in range(5)])
+    seg = [seq.imu_segment(t[k], t[k + 1]) for k in range(4)]
+    pre = lambda s, j: imu.preintegrate(*s, sb[j, 3:6], sb[j, 6:9], noise)  # noqa: E731
+    cat = lambda a, b: tuple(np.concatenate([x, y[1:]]) for x, y in zip(a, b))  # noqa: E731
+    b = ib.ImuBuffers.empty(4, S_BUF, noise)
     for k in range(3):
-        chain.integrate(k, seq.imu_segment(t[k], t[k + 1]), sb[k])
-    pre, L, mask = chain.stacked(4)
-    assert mask.tolist() == [True, True, True] and L.shape == (3, 15, 15)
-    _rows_match_the_list(chain)
-    np.testing.assert_allclose(pre.dt, np.diff(t), rtol=1e-12)
-    # joining intervals 1 and 2 equals preintegrating their samples in one go, the shared one once
-    (t1, a1, g1), (t2, a2, g2) = chain.segments[1], chain.segments[2]
-    assert t1[-1] == t2[0]
-    whole = imu.preintegrate(np.r_[t1, t2[1:]], np.r_[a1, a2[1:]], np.r_[g1, g2[1:]], sb[1, 3:6], sb[1, 6:9],
-                             seq.imu_noise_model())
-    chain.join(2, sb[1], keep=True)
-    for name in ("alpha", "beta", "q", "dt", "jacobian"):
-        np.testing.assert_allclose(getattr(chain.pres[1], name), np.asarray(getattr(whole, name)), rtol=1e-12,
-                                   atol=1e-15, err_msg=name)
-    np.testing.assert_allclose(chain.pres[1].covariance, np.asarray(whole.covariance), rtol=1e-10, atol=1e-18)
-    assert chain.pres[2] is None and chain.stacked(3)[2].tolist() == [True, True, False]
-    _rows_match_the_list(chain)
-    chain.slide()
-    assert chain.pres[0] is not None and chain.pres[1] is None and chain.pres[2] is None
-    _rows_match_the_list(chain)
-    chain.integrate(1, seq.imu_segment(t[3], seq.t_cam[4]), sb[3])
-    _rows_match_the_list(chain)
-    chain.join(1, sb[0], keep=True)  # intervals 0 and 1 join into 0
-    _rows_match_the_list(chain)
-    chain.join(1, sb[0], keep=False)  # interval 0 left without a factor
-    assert chain.pres[0] is None and chain.segments[0] is None
-    chain.slide()
-    assert len(chain.pres) == 3 and chain.stacked(3)[2].tolist() == [False, False, False]
-    _rows_match_the_list(chain)
+        b = _put(b, k, seg[k], sb[k], noise)
+    _rows_match(b, [pre(seg[0], 0), pre(seg[1], 1), pre(seg[2], 2)], noise)
+    np.testing.assert_allclose(b.rows.dt, np.diff(t[:4]), rtol=1e-12)
+    ph = ib.placeholder(noise)
+    b = _join(b, 2, jnp.asarray(sb[1]), True, ph, noise, "correlated")  # intervals 1 and 2 become one
+    _rows_match(b, [pre(seg[0], 0), pre(cat(seg[1], seg[2]), 1), None], noise)
+    b = _slide(b, ph)
+    _rows_match(b, [pre(cat(seg[1], seg[2]), 1), None, None], noise)
+    b = _put(b, 1, seg[3], sb[3], noise)
+    b = _join(b, 1, jnp.asarray(sb[1]), True, ph, noise, "correlated")  # intervals 0 and 1 join into 0
+    _rows_match(b, [pre(cat(cat(seg[1], seg[2]), seg[3]), 1), None, None], noise)
+    b = _join(b, 1, jnp.asarray(sb[1]), False, ph, noise, "correlated")  # interval 0 left without a factor
+    _rows_match(b, [None, None, None], noise)
+    assert b.count.tolist() == [0, 0, 0]
+    long = ib.ImuBuffers.empty(4, S_BUF, noise)  # a join that does not fit the buffer has no factor
+    half = tuple(np.concatenate([a] * 5)[: S_BUF // 2 + 1] for a in seg[0])  # (the values do not matter here)
+    half = (np.linspace(t[0], t[1], S_BUF // 2 + 1),) + half[1:]
+    long = _put(_put(long, 0, half, sb[0], noise), 1, half, sb[1], noise)
+    assert long.has[:2].all() and not _join(long, 1, jnp.asarray(sb[0]), True, ph, noise, "correlated").has[0]
+    grown = ib.with_capacity(b, 2 * S_BUF)
+    assert grown.t.shape == (3, 2 * S_BUF) and grown.acc.shape == (3, 2 * S_BUF, 3)
 
 
 @pytest.fixture(scope="module")
 def run():
     seq = sim.simulate(duration=1.5, n_random_landmarks=20, seed=3)
-    est = SlidingWindowEstimator(seq.imu_noise_model(), seq.T_bc, CFG, gravity=seq.gravity)
+    est = SlidingWindowEstimator(seq.imu_noise_model(), seq.T_bc, CFG, gravity=seq.gravity, keep_inputs=True)
     est.initialize(seq.t_cam[0], seq.body_poses[0], seq.speed_bias(0))
     for j in range(1, seq.n_frames):
         est.add_frame(seq.t_cam[j], seq.imu_segment(seq.t_cam[j - 1], seq.t_cam[j]), *seq.frame(j))
@@ -159,15 +182,40 @@ def test_more_tracks_than_slots_first_come_first_served():
     assert ids.size > 2 * cfg.max_landmarks
     est.add_frame(seq.t_cam[1], seq.imu_segment(seq.t_cam[0], seq.t_cam[1]), *seq.frame(1))
     lms = est.landmarks
-    assert sorted(lms.slot_of) == sorted(ids[: cfg.max_landmarks].tolist())
+    assert sorted(_slot_of(lms)) == sorted(ids[: cfg.max_landmarks].tolist())
     assert lms.seen[:, 1].sum() == cfg.max_landmarks
-    admitted = set(lms.slot_of)
+    admitted = set(_slot_of(lms))
+    x1 = est.state()  # device arrays, still valid after the next steps (which reuse the state's buffers)
     for j in range(2, seq.n_frames):
         est.add_frame(seq.t_cam[j], seq.imu_segment(seq.t_cam[j - 1], seq.t_cam[j]), *seq.frame(j))
-        live = lms.track[lms.live]
-        assert live.size <= cfg.max_landmarks and set(live.tolist()) == set(lms.slot_of)
-        admitted |= set(lms.slot_of)
+        live = est.landmarks.track[est.landmarks.live]
+        assert live.size <= cfg.max_landmarks and np.unique(live).size == live.size
+        admitted |= set(live.tolist())
     assert len(admitted) > cfg.max_landmarks  # freed slots took ids that had been ignored
     assert est.solve_summary()["failed"] == 0 and np.all(np.isfinite(est.poses))
+    assert np.all(np.isfinite(np.asarray(x1.poses))) and est.last_solve_input is None  # (keep_inputs off)
     err = np.linalg.norm(est.online[-1].pose[:3] - seq.body_poses[seq.n_frames - 1, :3])
     assert err < 0.2, err
+
+
+@pytest.mark.parametrize("span, samples", [(10.0, 16384), (1.0, 2048), (None, 2048)])
+def test_the_interval_buffer_holds_an_interval_of_max_imu_span_at_the_imus_rate(monkeypatch, span, samples):
+    """At 1 kHz a 10 s interval needs 10 001 samples: the buffer (2048) doubles to 16 384 at
+    the first frame; 1 s fits as it is; without a bound it stays.  (The step itself is
+    replaced by a stub that stops the frame: only the sizing before it runs.)"""
+    from jaxvio.vio.estimator import step as _step
+
+    class Stop(Exception):
+        pass
+
+    def stop(spec, params, state, frame):
+        raise Stop(spec.interval_samples, state.imu.t.shape)
+
+    monkeypatch.setattr(_step, "compiled_step", stop)
+    seq = sim.simulate(duration=0.2, imu_rate=1000.0, n_random_landmarks=5, seed=0)
+    est = SlidingWindowEstimator(seq.imu_noise_model(), seq.T_bc, dataclasses.replace(CFG, max_imu_span=span),
+                                 gravity=seq.gravity)
+    est.initialize(seq.t_cam[0], seq.body_poses[0], seq.speed_bias(0))
+    with pytest.raises(Stop) as e:
+        est.add_frame(seq.t_cam[1], seq.imu_segment(seq.t_cam[0], seq.t_cam[1]), *seq.frame(1))
+    assert e.value.args == (samples, (CFG.frames - 1, samples)) and est.spec.interval_samples == samples

@@ -158,3 +158,29 @@ def test_the_size_check_finds_a_long_module(tmp_path):
     (tmp_path / "long.py").write_text("x = 1\n" * 401)
     (tmp_path / "short.py").write_text("x = 1\n" * 400)
     assert oversized({"long": tmp_path / "long.py", "short": tmp_path / "short.py"}) == ["long (401)"]
+
+
+#: The estimator package's pieces (issue 14): no module over 300 lines, and the Python
+#: class a thin wrapper of the compiled step, at most 150 lines.
+MAX_ESTIMATOR_MODULE_LINES, MAX_ESTIMATOR_CLASS_LINES = 300, 150
+
+
+def _class_lines(path: Path, name: str) -> int:
+    node = next(n for n in ast.parse(path.read_text(encoding="utf-8")).body
+                if isinstance(n, ast.ClassDef) and n.name == name)
+    return node.end_lineno - node.lineno + 1
+
+
+def test_the_estimator_package_is_small_pieces():
+    est = {m: p for m, p in _modules().items() if m.startswith("jaxvio.vio.estimator")}
+    assert len(est) > 10
+    big = oversized(est, MAX_ESTIMATOR_MODULE_LINES)
+    assert not big, "estimator modules over 300 lines:\n  " + "\n  ".join(big)
+    n = _class_lines(est["jaxvio.vio.estimator.estimator"], "SlidingWindowEstimator")
+    assert n <= MAX_ESTIMATOR_CLASS_LINES, f"SlidingWindowEstimator has {n} lines"
+
+
+def test_the_class_size_check_counts_the_class_body(tmp_path):
+    src = "import os\n\n\nclass A:\n    x = 1\n\n    def f(self):\n        return 2\n\n\ny = 3\n"
+    (tmp_path / "a.py").write_text(src)
+    assert _class_lines(tmp_path / "a.py", "A") == 5

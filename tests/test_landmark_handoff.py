@@ -39,7 +39,7 @@ def _reuse(handoff: str):
     """``(marginalized, reused, MARGIN_OLD slides)`` over 1.5 s of the standard sequence."""
     seq = sim.simulate(duration=1.5, n_random_landmarks=20, seed=3)
     est = SlidingWindowEstimator(seq.imu_noise_model(), seq.T_bc, dataclasses.replace(CFG, landmark_handoff=handoff),
-                                 gravity=seq.gravity)
+                                 gravity=seq.gravity, keep_inputs=True)
     gt = np.asarray(seq.body_poses)
     est.initialize(seq.t_cam[0], gt[0], seq.speed_bias(0))
     marginalized, reused, slides = set(), set(), 0

@@ -6,10 +6,10 @@ iterations), so that 3000 frames fit the CI budget.  After a warm-up (the first
 minute: every jitted kernel compiled, the window full, the landmark slots in use)
 the test checks, to the end:
 
-* no jitted kernel compiles again: the window solve, the marginalization (both kinds), the
-  preintegration (one program per segment-length bucket);
-* internal buffers keep their size: per-slot arrays, IMU segments, the landmark map
-  (``slot_of`` at most ``max_landmarks``), the prior; JAX holds no more live arrays;
+* nothing compiles again: the estimator's compiled step (solve, gates, both
+  marginalizations and the preintegration in one program) and its helpers;
+* internal buffers keep their size: per-slot arrays, IMU buffers, the landmark map
+  (at most ``max_landmarks`` live slots), the prior; JAX holds no more live arrays;
 * memory: Python allocations (``tracemalloc``) grow by less than 2 kB per frame plus
   the online estimate's covariance (1.8 kB) — what the per-frame *outputs* take
   (``online`` and ``final`` estimates, one status, iteration count, time and cost pair
@@ -19,7 +19,8 @@ the test checks, to the end:
 * the same run through the compiled step (``jaxvio.vio.estimator.scan``, 100 frames per
   chunk): one program, the resident set and JAX's live arrays flat after the warm-up,
   the loop's keyframe decisions on ≥ 99 % of the frames and its ATE within 5 % (also for
-  the 3 minutes at rest below).
+  the 3 minutes at rest below).  Since the class runs the same step, one frame per call,
+  this holds the two drivers (frame by frame, ``lax.scan`` in chunks) to the same run.
 
 Measured (2-core CPU): 64 ms per frame after warm-up, 3.7 min in all; ATE 4-DoF RMSE
 0.39 m over the 10 minutes (bound 1 m); Python heap +1.1 kB per frame (the outputs);
@@ -44,7 +45,6 @@ from jaxvio import imu as _imu
 from jaxvio import sim
 from jaxvio.vio.estimator import SlidingWindowEstimator, StepSpec, WindowConfig, compilation_counts
 from jaxvio.vio.estimator import scan as _scan
-from jaxvio.vio.estimator import step as _step
 
 CFG = WindowConfig(window_size=6, max_landmarks=60, max_iterations=8)
 DURATION = 600.0
@@ -63,8 +63,8 @@ def _rss_bytes():
 def _buffers(est):
     lms = est.landmarks
     return dict(poses=est.poses.shape, sbs=est.sbs.shape, inv_depth=lms.inv_depth.shape, obs_uv=lms.uv.shape,
-                obs_mask=lms.seen.shape, segments=len(est.imu.segments), pres=len(est.imu.pres),
-                sqrt_infos=len(est.imu.sqrt_infos), prior_J=np.shape(est.prior.J), lm_id=lms.track.shape)
+                obs_mask=lms.seen.shape, imu_samples=est.imu.t.shape, imu_rows=est.imu.rows.alpha.shape,
+                sqrt_infos=est.imu.L.shape, prior_J=np.shape(est.prior.J), lm_id=lms.track.shape)
 
 
 def _the_same_run_through_the_scan(seq, est, warmup, label):
@@ -81,12 +81,12 @@ def _the_same_run_through_the_scan(seq, est, warmup, label):
     marks, programs = [], []
 
     def progress(done, total):
-        programs.append(_step.run_chunk._cache_size())
+        programs.append(_scan.run_chunk._cache_size())
         if done >= warmup:
             gc.collect()
             marks.append((done, _rss_bytes(), len(jax.live_arrays())))
 
-    before = _step.run_chunk._cache_size()
+    before = _scan.run_chunk._cache_size()
     state, out = _scan.run(spec, params, state, frames, chunk=100, progress=progress)
     # one program for the whole run: compiled for the first chunk (or already, by the other long run,
     # which has the same shapes), never again
@@ -136,7 +136,7 @@ def test_ten_minutes_without_recompilation_or_memory_growth():
     frames = n - 1 - WARMUP
     per_frame_ms = 1e3 * (time.perf_counter() - t_warm) / frames
     assert compilation_counts() == compiled
-    assert _buffers(est) == buffers and len(est.landmarks.slot_of) <= CFG.max_landmarks
+    assert _buffers(est) == buffers and est.landmarks.live.sum() <= CFG.max_landmarks
     assert len(jax.live_arrays()) <= live + 5, (len(jax.live_arrays()), live)
     # the outputs' bytes: 2 kB for the estimate and the records, plus the estimate's 15 x 15 covariance
     output_bytes = 2048 + est.online[-1].covariance.nbytes
@@ -202,7 +202,7 @@ def test_three_minutes_standing_still_without_recompilation():
         if j == warmup:
             compiled = compilation_counts()
         if j > warmup:
-            assert max(len(s[0]) for s in est.imu.segments if s is not None) <= longest, j
+            assert est.imu.count.max() <= longest, j
             if j % 100 == 0:
                 assert compilation_counts() == compiled, (j, compilation_counts(), compiled)
     assert compilation_counts() == compiled
@@ -220,8 +220,10 @@ def test_three_minutes_standing_still_without_recompilation():
 @pytest.mark.slow
 def test_camera_gaps_beyond_one_imu_piece_compile_nothing_new():
     """At rest, the camera drops out for 11 s and later for 21 s: each gap's IMU interval
-    (2 200 and 4 200 samples) is longer than ``imu.MAX_PIECE`` and is integrated in pieces.
-    After the first gap nothing compiles again, and the state stays finite.
+    (2 200 and 4 200 samples) is longer than ``imu.MAX_PIECE`` and is integrated in pieces,
+    and longer than the estimator's interval buffer (2048 samples), which doubles to
+    hold it: one compilation of the step per doubling (4096, then 8192), none after the
+    second gap, and the state stays finite.
 
     The estimate does not survive the gaps (nothing in jaxvio detects the failure and
     re-initializes yet): at rest the newest frames' velocity drifts (~0.3 m/s at 24 s in
@@ -238,10 +240,13 @@ def test_camera_gaps_beyond_one_imu_piece_compile_nothing_new():
         seg = seq.imu_segment(t_cam[a], t_cam[b])
         longest = max(longest, seg[0].size)
         est.add_frame(t_cam[b], seg, *seq.frame(b))
-        if compiled is None and t_cam[b] > 35.0:  # after the first gap
+        if t_cam[b] < 22.0:
+            before = compilation_counts()["step"]
+        if compiled is None and t_cam[b] > 58.0:  # after the second gap
             compiled = compilation_counts()
     assert longest > 2 * _imu.MAX_PIECE  # the second gap took 3 pieces
     assert compilation_counts() == compiled, (compilation_counts(), compiled)
+    assert est.spec.interval_samples == 8192 and compiled["step"] == before + 2  # one per doubling
     assert est.solve_summary()["failed"] == 0
     assert all(np.all(np.isfinite(a)) for a in (est.poses, est.sbs, est.landmarks.inv_depth, est.prior.J))
     P = np.array([f.pose for f in est.online])

@@ -74,7 +74,7 @@ def run():
         P.append(np.asarray(p))
         SB.append(np.asarray(s))
     P, SB = np.array(P), np.array(SB)
-    est = SlidingWindowEstimator(noise, seq.T_bc, CFG, gravity=g)
+    est = SlidingWindowEstimator(noise, seq.T_bc, CFG, gravity=g, keep_inputs=True)
     est.initialize(seq.t_cam[0], P[0], SB[0])
     first_prior = np.asarray(est.prior.J)[:, :FRAME].copy()
     slides, worst = [], 0.0

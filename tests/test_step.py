@@ -1,5 +1,6 @@
 """The estimator as one compiled step (jaxvio.vio.estimator.step): a run as a lax.scan over
-frames makes the same decisions and estimates as the Python estimator's add_frame loop,
+frames makes the same decisions and estimates as an independent numpy implementation of
+the estimator's bookkeeping (tests/numpy_estimator.py) and as the class's add_frame loop,
 compiles once, refuses bad frames at the boundary, and batches over runs."""
 
 import chex
@@ -10,9 +11,9 @@ import pytest
 import jaxvio  # noqa: F401
 from jaxvio import imu, sim
 from jaxvio.runs import vio_run as runs
-from jaxvio.vio.estimator import WindowConfig
+from jaxvio.vio.estimator import StepSpec, WindowConfig
 from jaxvio.vio.estimator import scan as _scan
-from jaxvio.vio.estimator import step as _step
+from numpy_estimator import NumpyEstimator
 
 
 def _frames(seq, frames):
@@ -20,8 +21,17 @@ def _frames(seq, frames):
             for a, b in zip(frames[:-1], frames[1:])]
 
 
+def _oracle(seq, frames, cfg):
+    """The numpy estimator over ``frames`` of ``seq``, from the ground truth of the first."""
+    est = NumpyEstimator(seq.imu_noise_model(), seq.T_bc, cfg, gravity=seq.gravity)
+    est.initialize(seq.t_cam[frames[0]], seq.body_poses[frames[0]], seq.speed_bias(frames[0]))
+    for frame in _frames(seq, frames):
+        est.add_frame(*frame)
+    return est
+
+
 def _assert_same_run(est, out, counters):
-    """The scan's outputs against the Python estimator's records of the same run."""
+    """The scan's outputs against an estimator's records of the same run."""
     pf = est.diagnostics.per_frame()
     np.testing.assert_array_equal(out["keyframe"], pf["keyframe"])
     np.testing.assert_array_equal(out["status"], pf["status"])
@@ -46,19 +56,20 @@ def _assert_same_run(est, out, counters):
 
 
 @pytest.mark.slow
-def test_the_scan_makes_the_add_frame_loops_decisions_and_estimates_and_compiles_once():
-    """Oracle: the Python estimator (numpy slot table and IMU intervals, one compiled solve
+def test_the_scan_makes_the_numpy_estimators_decisions_and_the_class_the_scans_and_compiles_once():
+    """Oracle: the numpy estimator (its own slot table and IMU intervals, one compiled solve
     per frame), default config.  3 s of the standard sequence: 90 frames, in 3 chunks of
-    40 (the last padded), one compiled program."""
+    40 (the last padded), one compiled program.  The class, which runs the same step one
+    frame at a time, gives the scan's outputs."""
     seq = sim.simulate(duration=3.0, seed=1)
     frames = list(range(len(seq.t_cam)))
-    est = runs.run_frames(seq, frames, WindowConfig())["estimator"]
-    spec = _step.StepSpec.create(WindowConfig(), seq.imu_noise_model())
+    spec = StepSpec.create(WindowConfig(), seq.imu_noise_model())
     params, state, stacked = runs.scan_inputs(seq, frames, spec)
-    before = _step.run_chunk._cache_size()
+    before = _scan.run_chunk._cache_size()
     state, out = _scan.run(spec, params, state, stacked, chunk=40)
-    assert _step.run_chunk._cache_size() == before + 1
-    _assert_same_run(est, out, state.counters)
+    assert _scan.run_chunk._cache_size() == before + 1
+    _assert_same_run(_oracle(seq, frames, WindowConfig()), out, state.counters)
+    _assert_same_run(runs.run_frames(seq, frames, WindowConfig())["estimator"], out, state.counters)
 
 
 def test_preintegrate_masked_equals_preintegrate_and_compiles_once_for_every_count():
@@ -110,8 +121,8 @@ def test_stack_frames_refuses_bad_frames_naming_them():
     stacked = _scan.stack_frames(seq.t_cam[0], good)  # the good frames pass, unchanged by the checks above
     assert stacked.t.shape == (len(good),) and np.all(stacked.real)
     with pytest.raises(ValueError, match="interval_samples"):
-        _step.StepSpec.create(WindowConfig(), seq.imu_noise_model(), interval_samples=1)
-    spec = _step.StepSpec.create(WindowConfig(), seq.imu_noise_model(), interval_samples=8)
+        StepSpec.create(WindowConfig(), seq.imu_noise_model(), interval_samples=1)
+    spec = StepSpec.create(WindowConfig(), seq.imu_noise_model(), interval_samples=8)
     params, state, _ = runs.scan_inputs(seq, [0, 1], spec)
     with pytest.raises(ValueError, match="more than one interval's buffer"):  # before anything compiles
         _scan.run(spec, params, state, stacked)
@@ -126,7 +137,7 @@ def test_stack_frames_refuses_bad_frames_naming_them():
 
 @pytest.mark.slow
 def test_a_batch_of_runs_makes_each_runs_decisions_with_gates_truncation_and_short_imu_span():
-    """Two seeds in one compiled call per chunk (run_batch), each against its own Python
+    """Two seeds in one compiled call per chunk (run_batch), each against its own numpy
     estimator run, with every optional branch on: the chi-square gates (2 % outliers), an
     observation list shorter than the window needs (truncated), a 0.3 s IMU span
     (factors left out at drops), the landmarks of a marginalized frame restarted
@@ -135,12 +146,12 @@ def test_a_batch_of_runs_makes_each_runs_decisions_with_gates_truncation_and_sho
                        max_imu_span=0.3, landmark_handoff="restart", fej=True)
     seqs = [sim.simulate(duration=2.0, seed=s, outlier_fraction=0.02) for s in (0, 1)]
     frames = list(range(len(seqs[0].t_cam)))
-    ests = [runs.run_frames(q, frames, cfg)["estimator"] for q in seqs]
-    spec = _step.StepSpec.create(cfg, seqs[0].imu_noise_model(), interval_samples=256)
+    ests = [_oracle(q, frames, cfg) for q in seqs]
+    spec = StepSpec.create(cfg, seqs[0].imu_noise_model(), interval_samples=256)
     params, states, stacked = runs.scan_batch_inputs(seqs, frames, spec)
-    before = _step.run_chunk_batch._cache_size()
+    before = _scan.run_chunk_batch._cache_size()
     states, outs = _scan.run_batch(spec, params, states, stacked, chunk=25)
-    assert _step.run_chunk_batch._cache_size() == before + 1
+    assert _scan.run_chunk_batch._cache_size() == before + 1
     for b, est in enumerate(ests):
         _assert_same_run(est, jax.tree_util.tree_map(lambda a: a[b], outs),
                          jax.tree_util.tree_map(lambda a: a[b], states.counters))

@@ -390,11 +390,26 @@ def test_margin_second_new_prior_is_the_schur_complement_of_the_prior(which, fej
 
 
 def test_one_compilation_over_a_moving_window(seq):
-    before = compilation_counts()["solve"]
+    before = compilation_counts()["step"]
     run(seq, CFG.frames + 6)
-    mid = compilation_counts()["solve"]
+    mid = compilation_counts()["step"]
     run(seq, CFG.frames + 10, start=2)
-    assert compilation_counts()["solve"] == mid and mid - before <= 1
+    assert compilation_counts()["step"] == mid and mid - before <= 1
+
+
+def test_settings_that_differ_in_numbers_only_share_one_compiled_step(seq):
+    """WindowConfig's thresholds are traced values of the compiled step (StepSpec equality
+    ignores them): a parallax threshold every frame passes and one none passes run on the
+    program CFG compiled, and each takes effect: every full window marginalizes its oldest
+    frame with the first, drops its second-newest with the second."""
+    last = CFG.frames + 4
+    run(seq, CFG.frames)
+    before = compilation_counts()["step"]
+    every = run(seq, last, dataclasses.replace(CFG, keyframe_parallax=1e-9, max_reprojection=0.01))
+    none = run(seq, last, dataclasses.replace(CFG, keyframe_parallax=1.0, prior_position_sigma=0.01))
+    assert compilation_counts()["step"] == before
+    assert every.diagnostics.dropped == 0 and len(every.final) == last - CFG.frames + 1
+    assert none.diagnostics.dropped == last - CFG.frames + 1 and not none.final
 
 
 def test_window_without_visual_factors_stays_finite(seq):
@@ -443,7 +458,7 @@ def test_margin_second_new_drops_non_keyframes(seq):
     # the oldest frames stay, the joined IMU segment spans the dropped frames
     np.testing.assert_allclose(est.times[: CFG.frames - 3], seq.t_cam[: CFG.frames - 3])
     c = est.n - 2
-    np.testing.assert_allclose(float(est.imu.pres[c].dt), est.times[c + 1] - est.times[c], rtol=1e-12)
+    np.testing.assert_allclose(float(est.imu.rows.dt[c]), est.times[c + 1] - est.times[c], rtol=1e-12)
     assert np.all(np.isfinite(est.poses)) and np.all(np.isfinite(est.prior.J))
     err = np.linalg.norm(est.online[-1].pose[:3] - gt[last - 1, :3])
     assert err < 0.1, err
@@ -459,12 +474,12 @@ def test_an_imu_factor_longer_than_max_imu_span_is_left_out(seq):
     F, n = est.F, est.n
     assert est.diagnostics.dropped == last - CFG.frames + 1 and n == F - 1
     gap = n - 2  # the link from the oldest kept frames to the newest
-    assert est.imu.pres[gap] is None and est.imu.segments[gap] is None
+    assert not est.imu.has[gap] and est.imu.count[gap] == 0
     mask = np.asarray(est.window_data().imu_mask)
     np.testing.assert_array_equal(mask, np.arange(F - 1) < gap)
     # the factors before the gap are the original 1/30 s intervals
     for k in range(gap):
-        np.testing.assert_allclose(float(est.imu.pres[k].dt), est.times[k + 1] - est.times[k], rtol=1e-12)
+        np.testing.assert_allclose(float(est.imu.rows.dt[k]), est.times[k + 1] - est.times[k], rtol=1e-12)
     assert est.last_status is not None and not Status(int(est.last_status)).name.startswith("NON_FINITE")
     err = np.linalg.norm(est.online[-1].pose[:3] - gt[last - 1, :3])
     assert err < 0.1, err
@@ -511,7 +526,7 @@ def test_landmark_ids_are_validated_and_new_ids_start_tracks(seq):
     n_tracks = int((est.landmarks.track >= 0).sum())
     new = ids.max() + 1000  # an id never seen: a new, not yet triangulated track
     est.add_frame(seq.t_cam[4], seg, np.r_[ids, new], np.vstack([uv, [0.01, 0.02]]))
-    s = est.landmarks.slot_of[int(new)]
+    s = int(np.flatnonzero(est.landmarks.track == new)[0])
     assert est.landmarks.track[s] == new and not est.landmarks.active[s] and (est.landmarks.track >= 0).sum() == n_tracks + 1
     assert np.all(np.isfinite(est.poses)) and np.all(np.isfinite(est.landmarks.inv_depth))
 

@@ -359,7 +359,7 @@ def slid(seq):
     each kind has happened ("D": one whose prior holds information on the dropped frame).  For
     each: the ``(x, data)`` it marginalized (``est.last_slide_input``), the prior it produced
     (``est.prior`` right after), and for "M" the slots it re-hosted and the window after."""
-    est = SlidingWindowEstimator(seq.imu_noise_model(), seq.T_bc, CFG, gravity=seq.gravity)
+    est = SlidingWindowEstimator(seq.imu_noise_model(), seq.T_bc, CFG, gravity=seq.gravity, keep_inputs=True)
     gt = np.asarray(seq.body_poses)
     est.initialize(seq.t_cam[0], gt[0], seq.speed_bias(0))
     F, m = est.F, FRAME_DIM

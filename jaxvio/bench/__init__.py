@@ -11,7 +11,7 @@ them all.  This module imports none of the benchmarks: :data:`BENCHMARKS` names 
 BENCHMARKS = {
     "window": "one sliding-window solve (compile, per iteration, HLO, FLOP/s), GTSAM's LM on the same window",
     "batch": "many windows in one vmapped solve (jaxvio.vio.batch.solve_windows) against one by one",
-    "step": "the compiled estimator step (lax.scan) against the Python estimator, and a Monte Carlo batch",
+    "step": "the compiled estimator step as a lax.scan against the add_frame loop, and a Monte Carlo batch",
     "imu": "IMU preintegration: accuracy, throughput against GTSAM, the EuRoC chi-square",
     "bal": "bundle adjustment of the shipped BAL problems, jaxvio against GTSAM",
     "nist": "the 27 NIST StRD problems: every solver and damping strategy against MINPACK (scipy)",

@@ -49,9 +49,9 @@ from ..vio.estimator import WindowConfig
 
 #: the source checkout this package sits in (when it does)
 ROOT = Path(__file__).resolve().parents[2]
-_log = jax.jit(jax.vmap(so3.log))
-_relative = jax.jit(jax.vmap(lambda a, b: so3.mul(so3.conj(a), b)))  # q_a* ⊗ q_b per row
-_rotate = jax.jit(jax.vmap(so3.rotate))
+_log = jax.jit(so3.log)
+_relative = jax.jit(lambda a, b: so3.mul(so3.conj(a), b))  # q_a* ⊗ q_b per row
+_rotate = jax.jit(so3.rotate)
 
 
 def default_data() -> Path:

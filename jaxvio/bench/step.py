@@ -1,10 +1,11 @@
-"""The estimator as one compiled step against the Python estimator, in one process.
+"""The estimator's compiled step driven frame by frame and as a ``lax.scan``, in one process.
 
     OPENBLAS_NUM_THREADS=1 jaxvio bench step [--duration 20] [--seeds 16] [--mc-duration 5]
 
-1. The demo's sequence (standard, seed 0) through the Python estimator
-   (``SlidingWindowEstimator.add_frame`` per frame, ``jaxvio.runs.vio_run.run_frames``) and
-   through the compiled step (``lax.scan`` in chunks, ``jaxvio.vio.estimator.scan.run``):
+1. The demo's sequence (standard, seed 0) through the class
+   (``SlidingWindowEstimator.add_frame`` per frame, one call of the compiled step each,
+   ``jaxvio.runs.vio_run.run_frames``) and through the step as a ``lax.scan`` in chunks
+   (``jaxvio.vio.estimator.scan.run``):
    compile time, wall time after compilation, the real-time factor (seconds of data per
    second of wall time), the share of frames with the same keyframe decision, and ATE.
 2. Monte Carlo: ``--seeds`` noise seeds of a ``--mc-duration`` s sequence in one compiled

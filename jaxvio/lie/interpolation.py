@@ -15,8 +15,8 @@ from . import so3
 
 __all__ = ["interpolate_rows", "interpolate_poses"]
 
-_log = jax.jit(jax.vmap(so3.log))
-_exp = jax.jit(jax.vmap(so3.exp))
+_log = jax.jit(so3.log)
+_exp = jax.jit(so3.exp)
 SPAN_TOL = 1e-9  # [s] a query this far outside the source span still counts as inside
 
 

@@ -40,7 +40,8 @@ def dead_reckoning(seq, frames, pose0, sb0):
     return np.array(poses)
 
 
-def run_frames(seq, frames, config: WindowConfig = WindowConfig(), progress=None, initial=None) -> dict:
+def run_frames(seq, frames, config: WindowConfig = WindowConfig(), progress=None, initial=None,
+               keep_inputs=False) -> dict:
     """Run the estimator over the camera frames ``frames`` (indices) of ``seq``.
 
     ``seq`` is a :class:`jaxvio.sim.SimSequence` or anything with the same interface:
@@ -49,7 +50,8 @@ def run_frames(seq, frames, config: WindowConfig = WindowConfig(), progress=None
     (e.g. :class:`jaxvio.runs.semireal.SemiRealSequence`).  The estimator starts from the
     ground-truth state of ``frames[0]``, or from ``initial = (pose, speed_bias)`` (e.g. a
     :func:`jaxvio.vio.initialization.static_initialize` state; the metrics align the estimate
-    to the ground truth, so its frame may differ by a translation and a yaw).
+    to the ground truth, so its frame may differ by a translation and a yaw); ``keep_inputs``
+    as :class:`~jaxvio.vio.estimator.SlidingWindowEstimator`'s.
 
     The estimate evaluated is the *online* one: each frame's state right after the
     window solve that first included it (what a real-time system outputs).  Returns a
@@ -57,7 +59,7 @@ def run_frames(seq, frames, config: WindowConfig = WindowConfig(), progress=None
     """
     gt = np.asarray(seq.body_poses)
     f0 = frames[0]
-    est = SlidingWindowEstimator(seq.imu_noise_model(), seq.T_bc, config, gravity=seq.gravity)
+    est = SlidingWindowEstimator(seq.imu_noise_model(), seq.T_bc, config, gravity=seq.gravity, keep_inputs=keep_inputs)
     pose0, sb0 = (gt[f0], seq.speed_bias(f0)) if initial is None else initial
     est.initialize(seq.t_cam[f0], pose0, sb0)
     times, compiled, counts = [], [], compilation_counts()
@@ -160,10 +162,10 @@ def write_frames(result, path) -> None:
 
 
 def timings(result) -> dict:
-    """Solve and frame times [s] of a run: medians and 90th percentiles after compilation
-    (after the first full window: solve, marginalization and frame drop compiled; short
-    runs: after the first solve), the compile time (first solve minus a warm one) and
-    the slowest later frame.  Real time: the frames during which no kernel compiled
+    """Step and frame times [s] of a run (``solve_*``: the compiled estimator step,
+    ``Diagnostics.solve_times``; ``frame_*``: the whole ``add_frame`` call): medians and
+    90th percentiles after the first full window (short runs: after the first frame), the
+    compile time (first step minus a warm one) and the slowest later frame.  Real time: the frames during which no kernel compiled
     (``frame_compiled``, from :func:`jaxvio.vio.estimator.compilation_counts`) took
     ``after_compilation`` seconds for ``after_compilation_data`` seconds of data; their
     ratio is ``realtime_factor`` (> 1: faster than real time); ``frame_median_quiet`` and
@@ -228,14 +230,13 @@ def report(result, echo=print) -> None:
         echo(f"covariance: mean NEES of this run, position {np.nanmean(e['position']):.2f}, orientation "
              f"{np.nanmean(e['orientation']):.2f} (3 each if consistent; `jaxvio bench nees` averages 20 runs)")
     tm = timings(result)
-    echo(f"window solve after compilation: median {1e3 * tm['solve_median']:.1f} ms, 90th percentile "
-         f"{1e3 * tm['solve_p90']:.1f} ms ({tm['lm_iterations_median']:.0f} LM iterations, Schur complement on the "
-         f"inverse depths); whole frame incl. marginalization and bookkeeping: median "
-         f"{1e3 * tm['frame_median']:.1f} ms")
-    echo(f"compile time: window solve {tm['compile']:.1f} s (first solve minus a warm one); "
-         f"slowest later frame {tm['slowest_later_frame']:.1f} s (first marginalization / frame drop; each new IMU "
-         f"segment length bucket compiles the preintegration once); {tm['frames_compiling']} frames compiled a "
-         f"kernel, {tm['compiling']:.1f} s in all")
+    echo(f"estimator step after compilation (one compiled call per frame: window solve, gates, marginalization, "
+         f"bookkeeping): median {1e3 * tm['solve_median']:.1f} ms, 90th percentile {1e3 * tm['solve_p90']:.1f} ms "
+         f"({tm['lm_iterations_median']:.0f} LM iterations, Schur complement on the inverse depths); whole frame "
+         f"incl. the input checks: median {1e3 * tm['frame_median']:.1f} ms")
+    echo(f"compile time: estimator step {tm['compile']:.1f} s (first step minus a warm one); slowest later frame "
+         f"{tm['slowest_later_frame']:.1f} s; {tm['frames_compiling']} frames compiled a kernel, "
+         f"{tm['compiling']:.1f} s in all")
     if tm["frames_compiling"] == len(ft):
         echo("after compilation: every frame compiled a kernel (too short a run to time without)")
         return

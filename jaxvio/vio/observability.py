@@ -128,7 +128,7 @@ def _rotation_direction(e, poses, sbs, gravity):
     """Frame tangents ``(n, 15)`` of a global rotation ``ε e`` of the world about the
     first frame, gravity held fixed (the accelerometer bias absorbs its change)."""
     out = np.zeros((poses.shape[0], FRAME_DIM))
-    Rs = np.asarray(jax.vmap(so3.to_matrix)(jnp.asarray(poses[:, POSE_Q])))
+    Rs = np.asarray(so3.to_matrix(jnp.asarray(poses[:, POSE_Q])))
     for k, (pose, sb, R) in enumerate(zip(poses, sbs, Rs)):
         out[k, DX_P] = np.cross(e, pose[POSE_P] - poses[0, POSE_P])
         out[k, DX_THETA] = R.T @ e
@@ -266,7 +266,8 @@ def window_observability(est, *, typical: dict | None = None, null_tol: float = 
     cached = {"prior_gram": None} if hasattr(data, "prior_gram") else {}  # J₀ᵀJ₀ cached for the solve
     H_win, act = (np.asarray(a) for a in _hessian(est.problem, x, dataclasses.replace(data, prior=zero, **cached)))
     H_all = np.asarray(_hessian(est.problem, x, data)[0])
-    lam = np.asarray(est.landmarks.inv_depth)
+    lms = est.landmarks
+    lam = np.asarray(lms.inv_depth)
     has_info = act.any(axis=1)  # landmarks with at least one active visual factor
     idx = np.flatnonzero(np.concatenate([np.repeat(np.arange(F) < n, FRAME_DIM), has_info]))
     block = np.array([b for b in BLOCKS for _ in range(3)] * F + ["inverse_depth"] * M)[idx]
@@ -281,7 +282,7 @@ def window_observability(est, *, typical: dict | None = None, null_tol: float = 
     full = analyse(H_all[np.ix_(idx, idx)], t, np.zeros((idx.size, 0)), named, block, null_tol=null_tol)
     sigma_win, sigma = _sigmas(win, block, mags), _sigmas(full, block, mags)
 
-    pending = int(np.sum(est.landmarks.live & ~est.landmarks.active))
+    pending = int(np.sum(lms.live & ~lms.active))
     no_depth = bool(pending and not has_info.any())
     unobs = list(win["null_named"]) + [b for b in win["null_blocks"] if b not in win["null_named"]]
     if no_depth:
@@ -291,7 +292,7 @@ def window_observability(est, *, typical: dict | None = None, null_tol: float = 
         undetermined.append("inverse_depth")
     n_depth_bad = int(np.sum(full["sigma"][block == "inverse_depth"] > 1.0))
     touched = act.any(axis=0)
-    touched[np.unique(np.asarray(est.landmarks.host)[has_info])] = True
+    touched[np.unique(np.asarray(lms.host)[has_info])] = True
     no_vision = tuple(int(k) for k in range(n) if not touched[k])
 
     units = dict(position="m", rotation="rad", velocity="m/s", acc_bias="m/s^2", gyro_bias="rad/s",

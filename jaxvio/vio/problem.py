@@ -334,8 +334,7 @@ class WindowProblem:
     @staticmethod
     def prior_rotation_blocks(x: WindowState, data: WindowData):
         """``(F, 3, 3)``: ``J_r⁻¹(φ_k)``, the rotation blocks of :meth:`prior_tangent_blocks`."""
-        phi = jax.vmap(so3.minus)(x.poses[:, POSE_Q], data.prior.poses_lin[:, POSE_Q])
-        return jax.vmap(so3.right_jacobian_inv)(phi)
+        return so3.right_jacobian_inv(so3.minus(x.poses[:, POSE_Q], data.prior.poses_lin[:, POSE_Q]))
 
     def prior_jacobian(self, x: WindowState, data: WindowData):
         """``(15F, 15F)`` Jacobian of the prior residual w.r.t. the frame tangents: ``J₀ D``

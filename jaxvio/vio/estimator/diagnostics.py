@@ -18,7 +18,8 @@ DROP_SECOND_NEWEST = "D"  # a full window dropped its second-newest frame (MARGI
 class Diagnostics:
     """Per window solve (one per :meth:`SlidingWindowEstimator.add_frame`): ``status``
     (:class:`jaxvio.solver.Status` values), ``iterations``, ``costs`` ``(initial, final)``,
-    ``solve_times`` [s] (the first includes compilation), ``active_landmarks`` after the
+    ``solve_times`` [s] (of the whole compiled step, the solve and the frame's bookkeeping
+    with it; the first includes compilation), ``active_landmarks`` after the
     solve and its gates, ``slides`` (``"M"``, ``"D"``, or ``""`` while the window is not
     full).  Counts: ``failed`` solves (result discarded, previous state kept),
     ``landmarks_removed`` and ``observations_rejected`` by the gates, ``dropped`` frames
@@ -40,17 +41,20 @@ class Diagnostics:
     dropped: int = 0
     observations_truncated: int = 0
 
-    def record_solve(self, res, seconds: float) -> None:
-        self.status.append(int(res.status))
-        self.iterations.append(int(res.iterations))
-        self.costs.append((float(res.initial_cost), float(res.cost)))
+    def record_step(self, out: dict, counters: dict, seconds: float) -> None:
+        """One frame's outputs of :func:`jaxvio.vio.estimator.step.step` (host arrays), the
+        state's ``counters`` after it, and the wall time of the step."""
+        self.status.append(int(out["status"]))
+        self.iterations.append(int(out["iterations"]))
+        self.costs.append((float(out["initial_cost"]), float(out["cost"])))
         self.solve_times.append(seconds)
-
-    def record_health(self, report: dict, t: float) -> None:
-        values = {k: v.item() for k, v in report.items()}
-        self.health.append(int(values.pop("flags")))
-        self.health_t.append(float(t))
-        self.health_values.append(values)
+        self.active_landmarks.append(int(out["active_landmarks"]))
+        self.slides.append({1: MARGINALIZE_OLDEST, 0: DROP_SECOND_NEWEST}.get(int(out["keyframe"]), ""))
+        self.health.append(int(out["health"]))
+        self.health_t.append(float(out["t"]))
+        self.health_values.append({k: v.item() for k, v in out["health_values"].items()})
+        for k, v in counters.items():
+            setattr(self, k, int(v))
 
     def health_summary(self) -> dict:
         """The run's health (:func:`jaxvio.vio.estimator.health.summarize`)."""

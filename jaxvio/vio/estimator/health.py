@@ -36,8 +36,8 @@ The checks (:func:`assess`; thresholds in :class:`HealthConfig`):
 A check with too little evidence (no IMU factor, no common tracks) does not fire.
 :func:`describe` and :func:`summarize` turn the flags into words and a run summary.
 Everything in :func:`assess` is ``jnp`` (reductions over arrays the step already has):
-the compiled step calls it inside ``jit``, the Python estimator through
-:func:`window_assess_jit`.
+the compiled step calls it inside ``jit``; :func:`window_assess_jit` is the same on its
+own, for a window at hand.
 """
 
 from __future__ import annotations
@@ -220,7 +220,7 @@ def window_assess(problem, h: HealthConfig, hs: HealthState, t, x, data, cost, v
                   walk_density=walk_density)
 
 
-#: :func:`window_assess` compiled (the Python estimator's call after each solve).
+#: :func:`window_assess` compiled, for a window at hand (the step inlines :func:`window_assess`).
 window_assess_jit = jax.jit(window_assess, static_argnames=("problem", "h"))
 
 

@@ -1,9 +1,8 @@
 """The IMU between the window's frame slots as fixed-capacity JAX arrays, for the
 compiled step (:mod:`jaxvio.vio.estimator.step`).
 
-The same intervals and rules as :class:`jaxvio.vio.estimator.imu_intervals.ImuIntervals`
-(the Python estimator's), as pure functions of an :class:`ImuBuffers` pytree.  Interval
-``k`` joins frame slots ``k`` and ``k + 1``; it keeps its raw samples in a buffer of
+Pure functions of an :class:`ImuBuffers` pytree.  Interval ``k`` joins frame slots ``k``
+and ``k + 1``; it keeps its raw samples in a buffer of
 ``S`` samples (the first ``count[k]`` used), so it can be integrated again at a new
 bias (:func:`repropagate`) or joined with the next one (:func:`join`).  Each
 preintegration is a loop over its own samples (:func:`jaxvio.imu.preintegrate_masked`),
@@ -20,8 +19,15 @@ import jax.numpy as jnp
 from ... import imu as _imu
 from ...factors.state_layout import FRAME_DIM, SB_BA, SB_BG
 from .config import WindowConfig
-from .imu_intervals import ImuIntervals
 from .solve import sqrt_information
+
+
+def placeholder(noise: _imu.ImuNoise) -> _imu.Preintegrated:
+    """The preintegration that stands in for an interval without an IMU factor (masked out
+    of the window): 5 ms at rest."""
+    pre = _imu.preintegrate(jnp.array([0.0, 0.005]), jnp.tile(jnp.array([0.0, 0.0, 9.81]), (2, 1)), jnp.zeros((2, 3)),
+                            jnp.zeros(3), jnp.zeros(3), noise, keep_samples=False)
+    return dataclasses.replace(pre, samples=None)
 
 
 @jax.tree_util.register_dataclass
@@ -42,7 +48,8 @@ class ImuBuffers:
 
     @classmethod
     def empty(cls, frames: int, samples: int, noise: _imu.ImuNoise) -> "ImuBuffers":
-        n, rows = frames - 1, ImuIntervals.empty(frames, noise).rows
+        n, one = frames - 1, placeholder(noise)
+        rows = jax.tree_util.tree_map(lambda a: jnp.stack([a] * n), one)
         return cls(jnp.zeros((n, samples)), jnp.zeros((n, samples, 3)), jnp.zeros((n, samples, 3)),
                    jnp.zeros(n, jnp.int32), jnp.zeros(n, bool), jax.tree_util.tree_map(jnp.asarray, rows),
                    jnp.tile(jnp.eye(FRAME_DIM), (n, 1, 1)))
@@ -75,8 +82,10 @@ def clear(b: ImuBuffers, k, placeholder) -> ImuBuffers:
 
 
 def repropagate(b: ImuBuffers, speed_biases, n, cfg: WindowConfig, noise, propagation: str) -> ImuBuffers:
-    """:meth:`ImuIntervals.repropagate`: integrate again each live interval whose start
-    frame's bias moved from its linearization point by more than the thresholds.  A loop
+    """Integrate again each of the ``n − 1`` live intervals whose start frame's bias moved
+    from its linearization point by more than ``bias_repropagate_acc`` /
+    ``bias_repropagate_gyro`` (the first-order bias correction, seed eq. 77, is trusted
+    below that).  A loop
     over those intervals only (usually none), not a ``cond`` per interval: under ``vmap``
     a ``cond`` runs both branches."""
     dba = jnp.max(jnp.abs(speed_biases[:-1, SB_BA] - b.rows.b_a), axis=1)
@@ -92,7 +101,7 @@ def repropagate(b: ImuBuffers, speed_biases, n, cfg: WindowConfig, noise, propag
 
 
 def join(b: ImuBuffers, c: int, speed_bias, keep, placeholder, noise, propagation: str) -> ImuBuffers:
-    """:meth:`ImuIntervals.join`: frame slot ``c`` leaves; intervals ``c − 1`` and ``c``
+    """Frame slot ``c`` leaves; intervals ``c − 1`` and ``c``
     become one (their shared sample once), integrated at ``speed_bias``.  Without a factor
     on ``c − 1``, with ``keep`` false, or when the joined samples do not fit the buffer,
     the joined interval has no IMU factor."""
@@ -113,6 +122,13 @@ def join(b: ImuBuffers, c: int, speed_bias, keep, placeholder, noise, propagatio
 
 
 def slide(b: ImuBuffers, placeholder) -> ImuBuffers:
-    """:meth:`ImuIntervals.slide`: interval 0 leaves; the others shift down by one."""
+    """Interval 0 leaves with frame slot 0; the others shift down by one."""
     shifted = jax.tree_util.tree_map(lambda a: jnp.concatenate([a[1:], a[-1:]]), b)
     return clear(shifted, shifted.count.shape[0] - 1, placeholder)
+
+
+def with_capacity(b: ImuBuffers, samples: int) -> ImuBuffers:
+    """``b`` with room for ``samples`` samples per interval (at least its own)."""
+    pad = max(samples - b.t.shape[1], 0)
+    grow = lambda a: jnp.pad(a, [(0, 0), (0, pad)] + [(0, 0)] * (a.ndim - 2))  # noqa: E731
+    return dataclasses.replace(b, t=grow(b.t), acc=grow(b.acc), gyr=grow(b.gyr))

@@ -6,13 +6,17 @@ chunks (:func:`run`), or a batch of runs of the same shape in one compiled call 
 
 from __future__ import annotations
 
+from functools import partial
+
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ...solver import xla_options as _xla_options
 from . import health as _health
 from . import inputs as _inputs
 from . import step as _step
+from .spec import Params, StepSpec
 
 
 def round_capacity(n: int, to: int = 16) -> int:
@@ -40,6 +44,13 @@ def stack_frames(t_prev: float, frames, *, imu_samples: int | None = None,
         raise ValueError("stack_frames: no frames")
     S = round_capacity(max(c[1][0].shape[0] for c in checked)) if imu_samples is None else imu_samples
     P = round_capacity(max(c[2].shape[0] for c in checked)) if observations is None else observations
+    return pack(checked, S, P)
+
+
+def pack(checked, S: int, P: int) -> _step.Frame:
+    """Checked frames (:func:`jaxvio.vio.estimator.inputs.frame_input`'s results) as one
+    :class:`~jaxvio.vio.estimator.step.Frame` with a leading frame axis, ``S`` IMU samples
+    and ``P`` observations per frame (``ValueError`` when one does not fit)."""
     N = len(checked)
     out = dict(t=np.zeros(N), imu_t=np.zeros((N, S)), imu_acc=np.zeros((N, S, 3)), imu_gyr=np.zeros((N, S, 3)),
                imu_count=np.zeros(N, np.int32), ids=np.full((N, P), -1, np.int64), uv=np.zeros((N, P, 2)),
@@ -54,7 +65,33 @@ def stack_frames(t_prev: float, frames, *, imu_samples: int | None = None,
     return _step.Frame(**out)
 
 
-def start(spec: _step.StepSpec, noise, T_bc, gravity, t0, pose0, speed_bias0):
+def _guarded(spec, params, s, fr):
+    """:func:`~jaxvio.vio.estimator.step.step` for a real frame; a padding frame leaves ``s`` as it is (and costs
+    nothing, except under ``vmap``, where ``cond`` evaluates both branches)."""
+    shapes = jax.eval_shape(partial(_step.step, spec), params, s, fr)[1]
+    skip = jax.tree_util.tree_map(lambda a: jnp.zeros(a.shape, a.dtype), shapes)
+    return jax.lax.cond(fr.real, lambda: _step.step(spec, params, s, fr), lambda: (s, skip))
+
+
+@partial(_xla_options.fast_compile_jit, static_argnames=("spec",))  # the window kernels' compiler options
+def run_chunk(spec: StepSpec, params: Params, s: _step.StepState, frames: _step.Frame):
+    """``lax.scan`` of :func:`~jaxvio.vio.estimator.step.step` over ``frames`` (a
+    :class:`~jaxvio.vio.estimator.step.Frame` with a leading frame axis); returns the state after them and the stacked outputs."""
+    return jax.lax.scan(partial(_guarded, spec, params), s, frames)
+
+
+@partial(_xla_options.fast_compile_jit, static_argnames=("spec",))
+def run_chunk_batch(spec: StepSpec, params: Params, s: _step.StepState, frames: _step.Frame):
+    """:func:`run_chunk` over a batch of runs (a leading batch axis on ``params``, ``s`` and
+    ``frames``) in one compiled call: ``lax.map``, one run after the other, each taking
+    only its own branches.  (``vmap``, the runs in lockstep, evaluates every branch of the
+    step for every run, both slides included: 0.56× the throughput of one run at a time
+    for 16 seeds on this project's 2-core CPU, and with later versions of the step it
+    stalled there; so it is not offered.)"""
+    return jax.lax.map(lambda a: run_chunk(spec, *a), (params, s, frames))
+
+
+def start(spec: StepSpec, noise, T_bc, gravity, t0, pose0, speed_bias0):
     """``(params, state)`` of a run from a known first state, checked as the estimator checks
     its sensors and :meth:`SlidingWindowEstimator.initialize` its start (``gravity=None``:
     :data:`jaxvio.imu.G_W`)."""
@@ -63,7 +100,7 @@ def start(spec: _step.StepSpec, noise, T_bc, gravity, t0, pose0, speed_bias0):
     return _step.initial(spec, noise, T_bc, gravity, t0, pose0, sb0)
 
 
-def _check_run(spec: _step.StepSpec, frames: _step.Frame, chunk: int) -> None:
+def _check_run(spec: StepSpec, frames: _step.Frame, chunk: int) -> None:
     if isinstance(chunk, bool) or not isinstance(chunk, int) or chunk < 1:
         raise ValueError(f"chunk must be a positive integer, got {chunk!r}")
     S_in = frames.imu_t.shape[-1]
@@ -109,20 +146,20 @@ def _run_chunks(kernel, spec, params, state, frames: _step.Frame, chunk: int, ax
     return state, _collect(outs, N, axis)
 
 
-def run(spec: _step.StepSpec, params, state, frames: _step.Frame, *, chunk: int = 50, progress=None):
+def run(spec: StepSpec, params, state, frames: _step.Frame, *, chunk: int = 50, progress=None):
     """Run the compiled step over ``frames`` (from :func:`stack_frames`), ``chunk`` frames
     per compiled ``lax.scan`` call (one compilation for the run); ``progress(done, total)``
     is called after each chunk.  Returns the final state and the per-frame outputs of
     :func:`~jaxvio.vio.estimator.step.step` as numpy arrays, one row per frame."""
-    return _run_chunks(_step.run_chunk, spec, params, state, frames, chunk, 0, progress)
+    return _run_chunks(run_chunk, spec, params, state, frames, chunk, 0, progress)
 
 
-def run_batch(spec: _step.StepSpec, params, states, frames: _step.Frame, *, chunk: int = 50, progress=None):
+def run_batch(spec: StepSpec, params, states, frames: _step.Frame, *, chunk: int = 50, progress=None):
     """:func:`run` of B runs in one compiled call per chunk
-    (:func:`jaxvio.vio.estimator.step.run_chunk_batch`): ``params``, ``states`` and ``frames``
+    (:func:`run_chunk_batch`): ``params``, ``states`` and ``frames``
     carry a leading batch axis (stack single runs' with :func:`stack_runs`); the outputs
     have shape ``(B, N, ...)``."""
-    return _run_chunks(_step.run_chunk_batch, spec, params, states, frames, chunk, 1, progress)
+    return _run_chunks(run_chunk_batch, spec, params, states, frames, chunk, 1, progress)
 
 
 def health_summary(state, out) -> dict:

@@ -1,10 +1,10 @@
-"""The landmark slot table as fixed-shape JAX arrays, for the compiled step
-(:mod:`jaxvio.vio.estimator.step`).
+"""The window's landmarks: a table of ``M`` slots over the ``F`` frame slots, as
+fixed-shape JAX arrays for the compiled step (:mod:`jaxvio.vio.estimator.step`).
 
-The same table and the same rules as :class:`jaxvio.vio.estimator.landmarks.Landmarks` (the
-Python estimator's numpy table), written as pure functions of a :class:`SlotTable`
-pytree so that they run under ``jit``, ``lax.scan`` and ``vmap``: a frame's new track ids
-take free slots (:func:`add`), pending tracks are triangulated (:func:`triangulate`,
+A slot holds one feature track: its id, the frame that hosts it, its inverse depth in
+that frame, and its normalized observations ``uv`` in every frame that sees it.  The
+rules are pure functions of a :class:`SlotTable` pytree, so that they run under ``jit``,
+``lax.scan`` and ``vmap``: a frame's new track ids take free slots (:func:`add`), pending tracks are triangulated (:func:`triangulate`,
 the ones that are tried only, vmapped), the solve's observation list is compacted from the table
 (:func:`entries`), gates free what a solve shows to be wrong (:func:`gate`), and the two
 slides hand landmarks to later frames (:func:`slide_oldest`, :func:`drop`).
@@ -18,7 +18,8 @@ import jax
 import jax.numpy as jnp
 
 from .config import WindowConfig
-from .keyframes import MIN_COMMON
+
+MIN_COMMON = 20  # fewer landmarks seen in both frames than this: a keyframe (tracking is thin)
 
 
 @jax.tree_util.register_dataclass
@@ -56,7 +57,8 @@ def free(t: SlotTable, mask) -> SlotTable:
 def add(t: SlotTable, k, ids, uv, valid) -> SlotTable:
     """Store frame slot ``k``'s observations (``ids (n,)`` unique where ``valid``): ids not in
     the table take the free slots in the order given, hosted in ``k``; beyond the free
-    slots, new ids are ignored (:meth:`Landmarks.add`'s policy)."""
+    slots, new ids are ignored until slots free up (the drop policy for more tracks than
+    ``max_landmarks``: first come, first served)."""
     M = t.track.shape[0]
     eq = (ids[:, None] == t.track[None, :]) & valid[:, None] & t.live[None, :]
     found = eq.any(axis=1)
@@ -131,12 +133,14 @@ TRIANGULATION_CHUNK = 16
 
 
 def triangulate(t: SlotTable, n, cameras, cfg: WindowConfig) -> SlotTable:
-    """:func:`jaxvio.vio.estimator.landmarks.triangulate_pending` for every slot at once: each
+    """Give a depth to the pending tracks, every slot at once: each
     live, inactive track with ``min_views`` views in the ``n`` live frames and
     ``min_parallax`` between its first and last ray is triangulated from all its views
     and hosted in the first; it enters the solve if the point lies beyond ``min_depth`` in
     every view, its host depth is below ``max_depth`` and every view reprojects within
-    ``max_reprojection``.  ``cameras = (R_wc (F, 3, 3), p_wc (F, 3))``.
+    ``max_reprojection``.  With the chi-square gate on (``outlier_chi2``), the worst view
+    leaves the track while one fails and more than ``min_views`` remain.
+    ``cameras = (R_wc (F, 3, 3), p_wc (F, 3))``.
 
     Only the tracks that are tried reach the SVDs: they are compacted, the lowest slots
     first, and triangulated :data:`TRIANGULATION_CHUNK` at a time in a loop that runs as
@@ -166,7 +170,7 @@ def triangulate(t: SlotTable, n, cameras, cfg: WindowConfig) -> SlotTable:
 def entries(t: SlotTable, n, K: int):
     """The solve's observation list: ``(slot, frame, uv, mask (K,), left_out)`` of the
     observations of active landmarks in the ``n`` live frames but their host, the lowest
-    slots first, at most ``K`` (:meth:`Landmarks.entries`)."""
+    slots first, at most ``K``; ``left_out`` counts those beyond ``K``."""
     M, F = t.seen.shape
     use = t.seen & t.active[:, None] & (jnp.arange(F) < n)[None, :] & (jnp.arange(F)[None, :] != t.host[:, None])
     count = use.sum()
@@ -178,9 +182,14 @@ def entries(t: SlotTable, n, K: int):
 
 
 def gate(t: SlotTable, errors, act, m, f, cfg: WindowConfig):
-    """:func:`jaxvio.vio.estimator.gates.apply_gates` on the table, from the solve's error norms
-    ``errors (K,)`` of the entries ``(m, f)`` and their active flags ``act`` (false for
-    unused capacity): returns ``(table, freed, rejected)`` (counts)."""
+    """The outlier gates after a solve (VINS-Mono's, or the per-observation chi-square test),
+    from the solve's unwhitened error norms ``errors (K,)`` of the entries ``(m, f)`` and their
+    active flags ``act`` (false for unused capacity); returns ``(table, freed, rejected)``
+    (counts).  A landmark is freed when its depth left ``[min_depth, max_depth]``, or when
+    its mean error is above ``max_reprojection``.  With ``outlier_chi2`` set the test is on
+    the (lower) *median* error instead (a wrong depth or host observation), and in the
+    landmarks kept each observation whose whitened error ``s = (|r| · vis_sqrt_info)²``
+    exceeds ``outlier_chi2`` leaves its track."""
     M, F = t.seen.shape
     lam = t.inv_depth
     bad = t.active & ((lam < 1.0 / cfg.max_depth) | (lam > 1.0 / cfg.min_depth))
@@ -203,8 +212,8 @@ def gate(t: SlotTable, errors, act, m, f, cfg: WindowConfig):
 
 
 def rehost(t: SlotTable, mask, old, new, cameras, cfg: WindowConfig) -> SlotTable:
-    """:meth:`Landmarks.rehost` of the slots ``mask`` from frame ``old`` to ``new (M,)``: the
-    depths are transferred, ``λ_new = 1 / z(R_wc1ᵀ (R_wc0 f_c0 / λ + p_wc0 − p_wc1))``, and
+    """Hand the landmarks ``mask`` from host slot ``old`` to the slots ``new (M,)`` (VINS-Mono's
+    depth shift): the depths are transferred, ``λ_new = 1 / z(R_wc1ᵀ (R_wc0 f_c0 / λ + p_wc0 − p_wc1))``, and
     the active ones whose new depth leaves ``(min_depth, max_depth)`` are freed."""
     R_wc, p_wc = cameras
     R1, p1 = R_wc[new], p_wc[new]
@@ -218,8 +227,11 @@ def rehost(t: SlotTable, mask, old, new, cameras, cfg: WindowConfig) -> SlotTabl
 
 
 def slide_oldest(t: SlotTable, n, cameras, cfg: WindowConfig) -> SlotTable:
-    """:meth:`Landmarks.slide_oldest`: slot 0's landmarks move to the next live frame that
-    sees them (freed where none does); every frame column shifts down by one."""
+    """Frame slot 0 leaves: its landmarks move to the next live frame that sees them (freed
+    where none does); every frame column shifts down by one.  With
+    ``landmark_handoff == "restart"`` its triangulated landmarks, whose every observation
+    went into the prior with it, are freed instead: their tracks start again from their
+    next observation."""
     M, F = t.seen.shape
     if cfg.landmark_handoff == "restart":  # their observations are in the prior: the tracks start again
         t = free(t, t.live & (t.host == 0) & t.active)
@@ -234,7 +246,7 @@ def slide_oldest(t: SlotTable, n, cameras, cfg: WindowConfig) -> SlotTable:
 
 
 def drop(t: SlotTable, c: int, newest: int, cameras, cfg: WindowConfig) -> SlotTable:
-    """:meth:`Landmarks.drop`: frame ``c`` leaves without a visual trace; its landmarks move to
+    """Frame slot ``c`` leaves without a visual trace (its observations are discarded); its landmarks move to
     ``newest`` if it sees them (freed otherwise), and column ``newest`` moves into ``c``."""
     hosted = t.live & (t.host == c)
     seen_new = t.seen[:, newest]
@@ -246,7 +258,12 @@ def drop(t: SlotTable, c: int, newest: int, cameras, cfg: WindowConfig) -> SlotT
 
 
 def is_keyframe(t: SlotTable, a: int, b: int, parallax: float | None):
-    """:func:`jaxvio.vio.estimator.keyframes.is_keyframe` on the table (a traced bool)."""
+    """Whether frame slot ``b`` is a keyframe after slot ``a`` (VINS-Mono's parallax test, a
+    traced bool): the landmarks seen in both moved on average by at least ``parallax`` on
+    the normalized plane, ``mean_l |uv_l,a − uv_l,b| ≥ parallax``, or fewer than
+    :data:`MIN_COMMON` are seen in both.  ``parallax=None``: every frame is a keyframe.  A
+    full window marginalizes its oldest frame when the second-newest is a keyframe, and
+    drops the second-newest otherwise."""
     if parallax is None:
         return jnp.asarray(True)
     both = t.seen[:, a] & t.seen[:, b] & t.live

@@ -55,7 +55,7 @@ def solve_window(problem: WindowProblem, x: WindowState, data: WindowData, max_i
 @jax.jit
 def solve_failed(res):
     """Whether a window solve's result must be discarded, as a boolean scalar array (one
-    compiled call for the Python estimator on the host, inlined in the compiled step).
+    compiled call on the host, inlined in the compiled step).
 
     Discarded: status ``NON_FINITE`` (the linearization at the start was not finite),
     or a non-finite state or cost in the result.  Every other status keeps the
@@ -79,7 +79,7 @@ sqrt_information = jax.jit(_imu_factor.sqrt_information)
 
 
 def compilation_counts() -> dict[str, int]:
-    """How many programs each of the estimator's compiled kernels holds (one per input
+    """How many programs each of the window solve's compiled kernels holds (one per input
     shape and static argument it was called with): ``solve``, ``marginalize``,
     ``errors``, ``sqrt_information``, and the preintegration's
     (:func:`jaxvio.imu.compilation_counts`).  After warm-up a run at fixed capacity should

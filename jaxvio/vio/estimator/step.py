@@ -1,9 +1,9 @@
 """The estimator as one pure, compiled function: ``state, out = step(spec, params, state, frame)``.
 
-Everything :meth:`SlidingWindowEstimator.add_frame` does, over fixed-capacity arrays
-and under ``jit``, so that a run is a ``lax.scan`` over frames (:func:`run_chunk`,
-:func:`jaxvio.vio.estimator.scan.run`) and a batch of runs of the same shape one compiled
-call (:func:`run_chunk_batch`, :func:`jaxvio.vio.estimator.scan.run_batch`):
+Over fixed-capacity arrays and under ``jit``: :class:`SlidingWindowEstimator` calls it
+once per frame (:data:`compiled_step`), a run is a ``lax.scan`` over frames
+(:func:`jaxvio.vio.estimator.scan.run`), and a batch of runs of the same shape one
+compiled call (:func:`jaxvio.vio.estimator.scan.run_batch`):
 
 1. the new IMU interval is preintegrated at the newest bias estimate and predicts the
    new frame (seed eq. 32; :mod:`~jaxvio.vio.estimator.imu_buffers`);
@@ -17,9 +17,9 @@ call (:func:`run_chunk_batch`, :func:`jaxvio.vio.estimator.scan.run_batch`):
    marginalizes the oldest frame, MARGIN_SECOND_NEW drops the second-newest, both by
    :func:`jaxvio.vio.marginalization.marginalize_frame`.
 
-The rules and their parameters are those of :class:`WindowConfig`, the same as the
-Python estimator's; :func:`jaxvio.vio.estimator.scan.stack_frames` builds the frames from
-a user's measurements, checking them at the boundary.
+The rules and their parameters are those of :class:`WindowConfig`;
+:func:`jaxvio.vio.estimator.scan.stack_frames` builds the frames from a user's
+measurements, checking them at the boundary.
 """
 
 from __future__ import annotations
@@ -36,54 +36,18 @@ from .. import marginalization as _marginalization
 from ..covariance import covariance_from_system
 from ...lie import pose as _pose
 from ..prior import Prior
-from ..problem import WindowData, WindowProblem, WindowState
+from ..problem import WindowData, WindowState
 from ...solver import xla_options as _xla_options
 from ...factors.state_layout import FRAME_DIM, POSE_SIZE, SPEED_BIAS_DIM
 from ..triangulation import camera_from_body
 from . import health as _health
 from . import imu_buffers as _imu_buf
 from . import slots as _slots
-from .config import WindowConfig, check_config, gauge_prior
-from .imu_intervals import ImuIntervals
+from .config import gauge_prior
+from .spec import TRACED, Params, StepSpec, config
 from .solve import compiled_solve, solve_failed, visual_errors, window_tolerances
 
 _COUNTERS = ("failed", "landmarks_removed", "observations_rejected", "dropped", "observations_truncated")
-
-
-@dataclasses.dataclass(frozen=True)
-class StepSpec:
-    """What the step is compiled for (static): the ``config``, the window ``problem`` built
-    from it, the IMU ``propagation`` model, and the IMU samples one interval can hold
-    (``interval_samples``; a joined interval that would need more has no IMU factor)."""
-
-    config: WindowConfig
-    problem: WindowProblem
-    propagation: str
-    interval_samples: int
-
-    @classmethod
-    def create(cls, config: WindowConfig, noise: _imu.ImuNoise, interval_samples: int = 2048) -> "StepSpec":
-        check_config(config)
-        if isinstance(interval_samples, bool) or not isinstance(interval_samples, int) or interval_samples < 2:
-            raise ValueError(f"interval_samples must be an integer >= 2, got {interval_samples!r}")
-        propagation = "independent" if noise.mode == "vins" else "correlated"
-        problem = config.problem()
-        return cls(config, problem, propagation, interval_samples)
-
-
-@jax.tree_util.register_dataclass
-@dataclasses.dataclass(frozen=True)
-class Params:
-    """The run's constants: IMU ``noise``, ``T_bc``, ``gravity``, the solve's tolerances,
-    and the placeholder preintegration of an interval without a factor."""
-
-    noise: _imu.ImuNoise
-    T_bc: jnp.ndarray
-    gravity: jnp.ndarray
-    tol: object
-    placeholder: _imu.Preintegrated
-
-
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
 class StepState:
@@ -130,15 +94,12 @@ def initial(spec: StepSpec, noise: _imu.ImuNoise, T_bc, gravity, t0: float, pose
     :meth:`SlidingWindowEstimator.initialize` (the caller validates the inputs)."""
     c = spec.config
     F, M = c.frames, c.max_landmarks
-    poses = np.tile(np.asarray(_pose.identity()), (F, 1))
-    sbs = np.zeros((F, SPEED_BIAS_DIM))
-    poses[0], sbs[0] = pose0, speed_bias0
-    times = np.full(F, np.nan)
-    times[0] = t0
+    poses, sbs, times = np.tile(np.asarray(_pose.identity()), (F, 1)), np.zeros((F, SPEED_BIAS_DIM)), np.full(F, np.nan)
+    poses[0], sbs[0], times[0] = pose0, speed_bias0, t0
     prior = gauge_prior(c, poses, sbs)
-    placeholder = jax.tree_util.tree_map(jnp.asarray, ImuIntervals.empty(F, noise).placeholder)
     params = Params(noise, jnp.asarray(T_bc, jnp.float64), jnp.asarray(gravity, jnp.float64),
-                    window_tolerances(ftol=c.ftol, tau=c.tau), placeholder)
+                    window_tolerances(ftol=c.ftol, tau=c.tau), _imu_buf.placeholder(noise),
+                    {k: jnp.asarray(getattr(c, k)) for k in TRACED if getattr(c, k) is not None})
     state = StepState(jnp.asarray(poses), jnp.asarray(sbs), jnp.asarray(times), jnp.asarray(1, jnp.int32),
                       _slots.SlotTable.empty(M, F), _imu_buf.ImuBuffers.empty(F, spec.interval_samples, noise),
                       jax.tree_util.tree_map(jnp.asarray, prior),
@@ -149,7 +110,7 @@ def initial(spec: StepSpec, noise: _imu.ImuNoise, T_bc, gravity, t0: float, pose
 def window_data(spec: StepSpec, params: Params, s: StepState):
     """The window of ``s`` as :class:`jaxvio.vio.problem.WindowData`, and the observations left
     out beyond the capacity ``K``."""
-    c = spec.config
+    c = config(spec, params)
     F, M = c.frames, c.max_landmarks
     m, f, uv, mask, left_out = _slots.entries(s.table, s.n, c.observations)
     data = WindowData(
@@ -182,7 +143,7 @@ def _no_slide(spec, params, s):
 
 
 def _margin_old(spec, params, s):
-    c = spec.config
+    c = config(spec, params)
     prior = _marginalization.marginalize_frame(spec.problem, _x(s), window_data(spec, params, s)[0], 0,
                                                c.marginalization_eps, factors=True)
     table = _slots.slide_oldest(s.table, s.n, camera_from_body(s.poses, params.T_bc), c)
@@ -191,7 +152,7 @@ def _margin_old(spec, params, s):
 
 
 def _margin_second_new(spec, params, s):
-    c = spec.config
+    c = config(spec, params)
     F, k = c.frames, c.frames - 2
     prior = _marginalization.marginalize_frame(spec.problem, _x(s), window_data(spec, params, s)[0], k,
                                                c.marginalization_eps, factors=False)
@@ -202,19 +163,11 @@ def _margin_second_new(spec, params, s):
     return dataclasses.replace(s, counters=_count(s, dropped=1)), _no_slide(spec, params, s)[1]
 
 
-def step(spec: StepSpec, params: Params, s: StepState, fr: Frame):
-    """One camera frame (module docstring).  Returns the new state and the frame's outputs:
-    the online estimate (``t``, ``pose``, ``speed_bias`` of the new frame after its solve,
-    its marginal ``covariance`` (15, 15) (:func:`jaxvio.vio.covariance.frame_covariance`, NaN
-    where not positive definite or not asked for by ``config.covariance``)),
-    the solve's ``status``, ``iterations``, ``initial_cost``, ``cost``, the
-    ``active_landmarks`` after the gates, ``keyframe`` (1 the oldest marginalized, 0 the
-    second-newest dropped, −1 window not full), ``final``, the estimate of the frame
-    that left the window (``t`` is NaN when none did), ``health``, the health bits of the
-    solve (0: healthy), and ``health_values``, the monitor's numbers
-    (:func:`jaxvio.vio.estimator.health.assess`)."""
-    c = spec.config
-    F = c.frames
+def advance(spec: StepSpec, params: Params, s: StepState, fr: Frame) -> StepState:
+    """Steps 1–2 of :func:`step`: the new frame predicted from its IMU interval, its
+    observations in the table, the pending tracks triangulated, the intervals whose bias
+    moved integrated again: the state the window solve starts from."""
+    c = config(spec, params)
     k = s.n
     imu = _imu_buf.put(s.imu, k - 1, fr.imu_t, fr.imu_acc, fr.imu_gyr, fr.imu_count)
     imu, pre = _imu_buf.integrate(imu, k - 1, s.sbs[k - 1], params.noise, spec.propagation)
@@ -224,8 +177,15 @@ def step(spec: StepSpec, params: Params, s: StepState, fr: Frame):
     table = _slots.add(s.table, k, fr.ids, fr.uv, fr.valid)
     table = _slots.triangulate(table, n, camera_from_body(poses, params.T_bc), c)
     imu = _imu_buf.repropagate(imu, sbs, n, c, params.noise, spec.propagation)
-    s = dataclasses.replace(s, poses=poses, sbs=sbs, times=s.times.at[k].set(fr.t), n=n, table=table, imu=imu)
+    return dataclasses.replace(s, poses=poses, sbs=sbs, times=s.times.at[k].set(fr.t), n=n, table=table, imu=imu)
 
+
+def solve(spec: StepSpec, params: Params, s: StepState, t):
+    """Step 3 of :func:`step` on the advanced state ``s`` of the frame at time ``t``: the
+    window solve (a failed one keeps ``s``), the outlier gates, the health checks and the
+    newest frame's covariance; returns the state and the frame's outputs."""
+    c = config(spec, params)
+    k = s.n - 1
     data, left_out = window_data(spec, params, s)
     x0 = _x(s)
     res = compiled_solve(spec.problem, x0, data, c.max_iterations, params.tol)
@@ -236,9 +196,9 @@ def step(spec: StepSpec, params: Params, s: StepState, fr: Frame):
                                           c)
     pick = partial(jax.tree_util.tree_map, lambda old, new: jnp.where(failed, old, new))
     x = pick(x0, res.x)
-    health, report = _health.window_assess(spec.problem, c.health, s.health, fr.t, x, data,
+    health, report = _health.window_assess(spec.problem, c.health, s.health, t, x, data,
                                            jnp.where(failed, res.initial_cost, res.cost), act, s.table.uv,
-                                           s.table.seen, s.table.live, n, *_health.bias_noise(c, params.noise))
+                                           s.table.seen, s.table.live, s.n, *_health.bias_noise(c, params.noise))
     table = pick(s.table, gated)
     cov = jnp.full((FRAME_DIM,) * 2, jnp.nan)
     if c.covariance:  # at the solve's x, from its last linearization; unknown after a failed solve
@@ -249,41 +209,58 @@ def step(spec: StepSpec, params: Params, s: StepState, fr: Frame):
                                             landmarks_removed=jnp.where(failed, 0, removed),
                                             observations_rejected=jnp.where(failed, 0, rejected),
                                             observations_truncated=left_out))
-    out = dict(t=fr.t, pose=s.poses[k], speed_bias=s.sbs[k], covariance=cov, status=res.status,
+    out = dict(t=t, pose=s.poses[k], speed_bias=s.sbs[k], covariance=cov, status=res.status,
                iterations=res.iterations, initial_cost=res.initial_cost, cost=res.cost,
-               active_landmarks=table.active.sum(),
-               health=report.pop("flags"), health_values=report)
-
-    full = s.n == F
-    keyframe = full & _slots.is_keyframe(table, F - 3, F - 2, c.keyframe_parallax)
-    branch = jnp.where(full, jnp.where(keyframe, 1, 2), 0)
-    s, final = jax.lax.switch(branch, [partial(f, spec, params) for f in (_no_slide, _margin_old, _margin_second_new)],
-                              s)
-    out.update(keyframe=jnp.where(full, keyframe.astype(jnp.int32), -1), final=final)
+               active_landmarks=table.active.sum(), health=report.pop("flags"), health_values=report)
     return s, out
 
 
-def _guarded(spec, params, s, fr):
-    """:func:`step` for a real frame; a padding frame leaves ``s`` as it is (and costs
-    nothing, except under ``vmap``, where ``cond`` evaluates both branches)."""
-    shapes = jax.eval_shape(partial(step, spec), params, s, fr)[1]
-    skip = jax.tree_util.tree_map(lambda a: jnp.zeros(a.shape, a.dtype), shapes)
-    return jax.lax.cond(fr.real, lambda: step(spec, params, s, fr), lambda: (s, skip))
+def slide(spec: StepSpec, params: Params, s: StepState):
+    """Step 4 of :func:`step`: a full window slides (``lax.switch`` on the keyframe test);
+    returns the state, ``keyframe`` (1 the oldest marginalized, 0 the second-newest dropped,
+    −1 window not full) and ``final`` (``(t, pose, speed_bias, left)`` of the frame that left)."""
+    F = spec.config.frames
+    full = s.n == F
+    keyframe = full & _slots.is_keyframe(s.table, F - 3, F - 2, config(spec, params).keyframe_parallax)
+    branch = jnp.where(full, jnp.where(keyframe, 1, 2), 0)
+    s, final = jax.lax.switch(branch, [partial(f, spec, params) for f in (_no_slide, _margin_old, _margin_second_new)],
+                              s)
+    return s, jnp.where(full, keyframe.astype(jnp.int32), -1), final
 
 
-@partial(_xla_options.fast_compile_jit, static_argnames=("spec",))  # the window kernels' compiler options
-def run_chunk(spec: StepSpec, params: Params, s: StepState, frames: Frame):
-    """``lax.scan`` of :func:`step` over ``frames`` (a :class:`Frame` with a leading frame
-    axis); returns the state after them and the stacked outputs."""
-    return jax.lax.scan(partial(_guarded, spec, params), s, frames)
+def step(spec: StepSpec, params: Params, s: StepState, fr: Frame):
+    """One camera frame (module docstring): :func:`advance`, :func:`solve`, :func:`slide`.
+    Returns the new state and the frame's outputs: the online estimate (``t``, ``pose``,
+    ``speed_bias`` of the new frame after its solve, its marginal ``covariance`` (15, 15)
+    (:func:`jaxvio.vio.covariance.frame_covariance`, NaN where not positive definite or not
+    asked for by ``config.covariance``)), the solve's ``status``, ``iterations``,
+    ``initial_cost``, ``cost``, the ``active_landmarks`` after the gates, ``keyframe`` and
+    ``final`` (:func:`slide`), ``health``, the health bits of the solve (0: healthy), and
+    ``health_values``, the monitor's numbers (:func:`jaxvio.vio.estimator.health.assess`)."""
+    s, out = solve(spec, params, advance(spec, params, s, fr), fr.t)
+    s, out["keyframe"], out["final"] = slide(spec, params, s)
+    return s, out
 
 
-@partial(_xla_options.fast_compile_jit, static_argnames=("spec",))
-def run_chunk_batch(spec: StepSpec, params: Params, s: StepState, frames: Frame):
-    """:func:`run_chunk` over a batch of runs (a leading batch axis on ``params``, ``s`` and
-    ``frames``) in one compiled call: ``lax.map``, one run after the other, each taking
-    only its own branches.  (``vmap``, the runs in lockstep, evaluates every branch of the
-    step for every run, both slides included: 0.56× the throughput of one run at a time
-    for 16 seeds on this project's 2-core CPU, and with later versions of the step it
-    stalled there; so it is not offered.)"""
-    return jax.lax.map(lambda a: run_chunk(spec, *a), (params, s, frames))
+_jit = partial(_xla_options.fast_compile_jit, static_argnames=("spec",))  # the window kernels' compiler options
+
+
+def _step_keeping_inputs(spec: StepSpec, params: Params, s: StepState, fr: Frame):
+    advanced = advance(spec, params, s, fr)
+    solved, out = solve(spec, params, advanced, fr.t)
+    s, out["keyframe"], out["final"] = slide(spec, params, solved)
+    return s, out, advanced, solved
+
+
+#: :func:`step`, compiled, the state donated (its buffers reused for the new state: a
+#: third less time per frame than copying them, measured on the demo's window); the
+#: Python estimator's call per frame.  One program per spec and frame capacity.
+compiled_step = _xla_options.fast_compile_jit(step, static_argnames=("spec",), donate_argnames=("s",))
+#: :data:`compiled_step` that also returns the states it passed through, ``(state, out,
+#: advanced, solved)``: the state the window solve started from and the solved one the
+#: slide took (``SlidingWindowEstimator(keep_inputs=True)``; the extra outputs cost time).
+compiled_step_keeping_inputs = _xla_options.fast_compile_jit(_step_keeping_inputs, static_argnames=("spec",),
+                                                             donate_argnames=("s",))
+
+
+window_data_jit = _jit(lambda spec, params, s: window_data(spec, params, s)[0])
