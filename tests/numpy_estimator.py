@@ -19,7 +19,6 @@ from jaxvio import imu as _imu
 from jaxvio import validate as _validate
 from jaxvio.factors.state_layout import FRAME_DIM, SB_BA, SB_BG, SPEED_BIAS_DIM
 from jaxvio.lie import pose as _pose
-from jaxvio.solver import Status
 from jaxvio.vio import marginalization as _marginalization
 from jaxvio.vio.covariance import covariance_from_system_jit
 from jaxvio.vio.estimator import diagnostics as _diag
@@ -380,24 +379,11 @@ def _numpy(tree):
 
 
 class NumpyEstimator:
-    """Sliding-window VIO over a stream of camera frames with IMU in between.
-
-    Usage::
-
-        est = SlidingWindowEstimator(noise, T_bc, config)
-        est.initialize(t0, pose0, speed_bias0)
-        for each frame: est.add_frame(t, (t_imu, acc, gyr), landmark_ids, uv)
-        est.online        # newest-frame estimate after each solve
-        est.final         # each frame's estimate when it left the window
-        est.diagnostics   # per solve and per frame (jaxvio.vio.estimator.diagnostics)
-        est.health        # the health monitor's flags so far (jaxvio.vio.estimator.health)
-
-    ``noise`` is a :class:`jaxvio.imu.ImuNoise`; ``T_bc`` the camera-in-body pose.  The
-    window's frames are ``poses (F, 7)``, ``sbs (F, 9)``, ``times (F,)``, the first ``n``
-    filled; ``landmarks`` its landmark slots, ``imu`` its IMU intervals, ``prior`` its
-    marginalization prior.  ``last_solve_input`` and ``last_slide_input`` keep the
-    ``(state, window data)`` that entered the latest solve and the latest slide.
-    """
+    """The estimator frame by frame in numpy, with the library's API (``initialize``,
+    ``add_frame``, ``online``, ``final``, ``diagnostics``, ``solve_summary``): the window in
+    ``poses``, ``sbs``, ``times`` (the first ``n`` filled), ``landmarks``, ``imu``, ``prior``;
+    ``last_solve_input`` / ``last_slide_input`` the ``(state, window data)`` of the latest
+    solve and slide."""
 
     def __init__(self, noise, T_bc, config: WindowConfig = WindowConfig(), gravity=None):
         _validate.require_x64("SlidingWindowEstimator")
@@ -419,11 +405,7 @@ class NumpyEstimator:
         self._tol = window_tolerances(ftol=config.ftol, tau=config.tau)
 
     def initialize(self, t0, pose0, speed_bias0):
-        """Start the window at time ``t0`` [s] from a known ``pose0`` (7,) ``T_wb`` and
-        ``speed_bias0`` (9,) ``[v, b_a, b_g]``.  Inputs are widened to float64 (copies); the
-        quaternion is normalized (:func:`jaxvio.validate.unit_quaternions`: a warning when
-        it is off by more than 1e-6, ``ValueError`` beyond 1e-2); ``ValueError`` names a bad
-        argument and leaves the estimator unchanged."""
+        """``SlidingWindowEstimator.initialize``: the first frame and its gauge prior."""
         t0, pose0, sb0 = _inputs.initial_state(t0, pose0, speed_bias0)
         self.poses[0], self.sbs[0], self.times[0], self.n = pose0, sb0, t0, 1
         self.prior = gauge_prior(self.cfg, self.poses, self.sbs)
@@ -432,14 +414,7 @@ class NumpyEstimator:
         self.diagnostics.health_t0 = float(t0)
 
     def add_frame(self, t, imu_samples, landmark_ids, uv):
-        """Process one camera frame: IMU segment since the last frame, its observations.
-
-        ``imu_samples = (t, acc, gyr)`` covers the previous frame time to ``t``;
-        ``landmark_ids (n,)`` are non-negative integers, ``uv (n, 2)`` normalized image
-        coordinates.  An id not seen before starts a new track (triangulated once it has
-        ``min_views`` observations with ``min_parallax``); ids of tracks that were dropped
-        start afresh.  Bad input raises ``ValueError`` and leaves the estimator unchanged.
-        """
+        """``SlidingWindowEstimator.add_frame``: predict, store, triangulate, solve, slide."""
         if self.n == 0:
             raise RuntimeError("call initialize() before add_frame()")
         t, segment, ids, uv = _inputs.frame_input(t, imu_samples, landmark_ids, uv, self.times[self.n - 1])
@@ -467,23 +442,6 @@ class NumpyEstimator:
     def state(self) -> WindowState:
         """The window's variables ``x`` (device arrays)."""
         return jax.tree_util.tree_map(jnp.asarray, _numpy_state(self))
-
-    @property
-    def last_status(self) -> Status | None:
-        """Status of the latest window solve (``None`` before the first)."""
-        return Status(self.diagnostics.status[-1]) if self.diagnostics.status else None
-
-    def solve_summary(self) -> dict:
-        """The window solves so far (:meth:`jaxvio.vio.estimator.diagnostics.Diagnostics.summary`),
-        ``health`` included (``health["ok"]`` false once a check of
-        :mod:`jaxvio.vio.estimator.health` fired)."""
-        return self.diagnostics.summary()
-
-    @property
-    def health(self) -> int:
-        """The health bits raised so far (OR over the solves; 0: healthy;
-        :func:`jaxvio.vio.estimator.health.describe` says them in words)."""
-        return 0 if self._health is None else int(self._health.flags)
 
     def _solve(self):
         """Solve the window, gate, check its health; returns the newest frame's covariance."""

@@ -235,7 +235,7 @@ def report(result, echo=print) -> None:
          f"({tm['lm_iterations_median']:.0f} LM iterations, Schur complement on the inverse depths); whole frame "
          f"incl. the input checks: median {1e3 * tm['frame_median']:.1f} ms")
     echo(f"compile time: estimator step {tm['compile']:.1f} s (first step minus a warm one); slowest later frame "
-         f"{tm['slowest_later_frame']:.1f} s; {tm['frames_compiling']} frames compiled a kernel, "
+         f"{tm['slowest_later_frame']:.1f} s; {tm['frames_compiling']} frame(s) compiled a kernel, "
          f"{tm['compiling']:.1f} s in all")
     if tm["frames_compiling"] == len(ft):
         echo("after compilation: every frame compiled a kernel (too short a run to time without)")

@@ -25,7 +25,8 @@ _HOST_ONLY = ("ftol", "tau", "prior_position_sigma", "prior_yaw_sigma", "prior_t
 
 def _structure(c: WindowConfig) -> WindowConfig:
     """``c`` as the compiled program depends on it: the traced numbers reduced to whether they
-    are set, the ones only :func:`initial` reads (the gauge prior; ``Params.tol``) left out."""
+    are set, the ones only :func:`~jaxvio.vio.estimator.step.initial` reads (the gauge prior;
+    ``Params.tol``) left out."""
     return dataclasses.replace(c, **{k: None if getattr(c, k) is None else 0 for k in TRACED},
                                **{k: None for k in _HOST_ONLY})
 
@@ -35,8 +36,9 @@ class StepSpec:
     """What the step is compiled for (static): the ``config``, the window ``problem`` built
     from it, the IMU ``propagation`` model, and the IMU samples one interval can hold
     (``interval_samples``; a joined interval that would need more has no IMU factor).
-    Two specs are equal when their configs differ only in :data:`TRACED` numbers (whether
-    each is set aside) or in what :func:`initial` reads: they compile to one program."""
+    Two specs are equal when their configs differ only in :data:`TRACED` numbers (apart
+    from whether each is set) or in what :func:`~jaxvio.vio.estimator.step.initial` reads:
+    they compile to one program."""
 
     config: WindowConfig
     problem: WindowProblem
