@@ -187,13 +187,11 @@ class SlidingWindowEstimator:
 
     def state(self) -> WindowState:
         """The window's variables ``x`` (device arrays: copies, the step reuses the state's)."""
-        s = self.step_state
-        return WindowState(s.poses.copy(), s.sbs.copy(), s.table.inv_depth.copy())
+        return jax.tree_util.tree_map(lambda a: a.copy(), _step.variables(self.step_state))
 
     def _input(self, s):
         if s is not None:
-            x = WindowState(s.poses, s.sbs, s.table.inv_depth)
-            return jax.device_get((x, _step.window_data_jit(self.spec, self.params, s)))
+            return jax.device_get((_step.variables(s), _step.window_data_jit(self.spec, self.params, s)))
 
     #: ``(x, window data)`` (numpy) that entered the latest window solve, and of the solved
     #: window the latest slide took (None before them; kept with ``keep_inputs=True``).

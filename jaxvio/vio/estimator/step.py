@@ -122,7 +122,8 @@ def window_data(spec: StepSpec, params: Params, s: StepState):
     return data, left_out
 
 
-def _x(s: StepState) -> WindowState:
+def variables(s: StepState) -> WindowState:
+    """The window solve's variables ``x`` held in ``s``."""
     return WindowState(s.poses, s.sbs, s.table.inv_depth)
 
 
@@ -144,7 +145,7 @@ def _no_slide(spec, params, s):
 
 def _margin_old(spec, params, s):
     c = config(spec, params)
-    prior = _marginalization.marginalize_frame(spec.problem, _x(s), window_data(spec, params, s)[0], 0,
+    prior = _marginalization.marginalize_frame(spec.problem, variables(s), window_data(spec, params, s)[0], 0,
                                                c.marginalization_eps, factors=True)
     table = _slots.slide_oldest(s.table, s.n, camera_from_body(s.poses, params.T_bc), c)
     final = (s.times[0], s.poses[0], s.sbs[0], jnp.asarray(True))
@@ -154,7 +155,7 @@ def _margin_old(spec, params, s):
 def _margin_second_new(spec, params, s):
     c = config(spec, params)
     F, k = c.frames, c.frames - 2
-    prior = _marginalization.marginalize_frame(spec.problem, _x(s), window_data(spec, params, s)[0], k,
+    prior = _marginalization.marginalize_frame(spec.problem, variables(s), window_data(spec, params, s)[0], k,
                                                c.marginalization_eps, factors=False)
     keep = True if c.max_imu_span is None else s.times[F - 1] - s.times[k - 1] <= c.max_imu_span
     imu = _imu_buf.join(s.imu, k, s.sbs[k - 1], keep, params.placeholder, params.noise, spec.propagation)
@@ -187,7 +188,7 @@ def solve(spec: StepSpec, params: Params, s: StepState, t):
     c = config(spec, params)
     k = s.n - 1
     data, left_out = window_data(spec, params, s)
-    x0 = _x(s)
+    x0 = variables(s)
     res = compiled_solve(spec.problem, x0, data, c.max_iterations, params.tol)
     failed = solve_failed(res)
     errors, act = visual_errors(spec.problem, res.x, data)
